@@ -210,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--T", type=float, default=30.0)
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     p.add_argument("--out", metavar="FILE.json")
     p.add_argument("--gen-dir", default="generated")
     p.add_argument("--quiet", action="store_true")

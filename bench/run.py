@@ -762,20 +762,37 @@ def _gen_row(label: str, r: dict, stage_cols: list[str]) -> list:
 # ----------------------------------------------------------------------------- section 4
 
 def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
+    from concurrent.futures import ProcessPoolExecutor
+
     from codegen.sweep import sweep
 
     runs = 50 if quick else 1000
     workers = os.cpu_count() or 1
     r = sweep(pkg_dir, runs, T=30.0, workers=workers)
-    rows = [[f"{runs} x 30 s (dt 1 ms, disturbed)", workers, r.seconds, r.runs_per_second,
-             r.seconds * workers / runs / 30000 * 1e6, int(r.diverged.sum())]]
+    # the same runs through the Executor interface, on processes (pool start-up included)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        rp = sweep(pkg_dir, runs, T=30.0, executor=ex, workers=workers)
+    wall_p = time.perf_counter() - t0
+    same = bool(np.array_equal(r.final_Z_norm, rp.final_Z_norm, equal_nan=True))
+
+    def row(label, res, wall):
+        return [label, workers, wall, runs / wall, wall * workers / runs / 30000 * 1e6,
+                int(res.diverged.sum())]
+
+    rows = [row(f"{runs} x 30 s, threads (default)", r, r.seconds),
+            row(f"{runs} x 30 s, ProcessPoolExecutor", rp, wall_p)]
     text = table("4. Monte Carlo sweep, unicycle (codegen.sweep.sweep)",
-                 ["runs", "workers", "wall s", "runs/s", "core-us/step", "diverged"], rows,
-                 r.summary() + ". The wall includes the process pool start-up and one "
-                 "package import per worker.")
+                 ["runs (dt 1 ms, disturbed)", "workers", "wall s", "runs/s", "core-us/step",
+                  "diverged"], rows,
+                 r.summary() + ". Groups of 32 runs go through sim_chunk.map(32), one task "
+                 "per group; the default runs the tasks on a thread pool (CasADi releases "
+                 "the GIL). The process row includes the pool start-up and one package "
+                 f"import per worker; identical results: {same}.")
     return {"table": text, "runs": runs, "workers": workers, "seconds": r.seconds,
             "runs_per_second": r.runs_per_second, "diverged": int(r.diverged.sum()),
-            "summary": r.summary()}
+            "processes_seconds": wall_p, "processes_runs_per_second": runs / wall_p,
+            "identical": same, "summary": r.summary()}
 
 
 # ----------------------------------------------------------------------------- main

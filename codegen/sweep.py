@@ -1,20 +1,24 @@
-"""Monte Carlo sweeps of a generated closed loop, on any ``concurrent.futures.Executor``.
+"""Monte Carlo sweeps of a generated closed loop: many runs per compiled call.
 
-Runs are grouped in batches so that each task amortizes the package import and the
-process start-up; a distributed executor (dask, ray, mpi4py.futures) can be handed in.
+A group of R runs advances one chunk at a time through ``sim_chunk.map(R)``: one call
+evaluates the compiled 1000-step chunk of every run, so the per-run work left in Python is
+a few numpy reductions per chunk. Groups are tasks for a ``concurrent.futures.Executor``:
+by default a thread pool with one thread per core (CasADi releases the GIL while it
+evaluates), or any executor the caller hands in (processes, dask, ray, mpi4py.futures).
 """
 
 from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 _CACHE: dict = {}
+_BLOW_UP = 1e8  # the bound simulate() calls a divergence
 
 
 @dataclass(frozen=True)
@@ -50,17 +54,100 @@ def _package(path: str):
     return mod
 
 
-def _batch(path: str, cases: list[tuple], T: float, dt: float) -> list[tuple]:
-    pkg = _package(path)
-    out = []
-    for q0, theta, seed in cases:
-        try:
-            r = pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed, disturbance="paper")
-            out.append((float(np.linalg.norm(r["Z"][-1])), float(np.abs(r["tau"]).max()),
-                        float(r["V"][0]), float(r["V"][-1]), False))
-        except pkg.SimulationError:
-            out.append((np.nan, np.nan, np.nan, np.nan, True))
+def _mapped(pkg, name: str, R: int):
+    key = (pkg.__name__, name, R)
+    f = _CACHE.get(key)
+    if f is None:
+        f = _CACHE[key] = pkg.functions[name].map(R)
+    return f
+
+
+class _Bound:
+    """A CasADi function buffer with its arguments bound; keeps every array alive (the
+    buffer only holds raw pointers)."""
+
+    def __init__(self, f, args: tuple, results: tuple):
+        self.arrays = (*args, *results)
+        self.buf, self.run = f.buffer()
+        for i, a in enumerate(args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(results):
+            self.buf.set_res(i, memoryview(a))
+
+
+def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+    """The runs ``(q0, theta, seed)`` of one group, side by side; one row per run.
+
+    Columns: |Z(T)|, max |τ|, V(0), V(T), diverged (1.0/0.0). Each run is the same discrete
+    map as ``pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed)`` (same compiled chunk,
+    same disturbance), so the numbers agree with it to rounding.
+    """
+    R = len(cases)
+    n, m, pt = pkg.N_Q, pkg.N_V, pkg.N_THETA
+    K = pkg.metadata["chunk"]
+    N = int(round(T / dt))
+    nchunks = -(-N // K)
+    nx, ny = n + m + pt + m, n + m + pkg.N_TAU + 1
+    tau_cols = slice(n + m, n + m + pkg.N_TAU)
+    # CasADi's column-major (rows × R·K) is numpy's row-major (R, K, rows)
+    x = np.zeros((R, nx))
+    x[:, :n] = [c[0] for c in cases]
+    x[:, n + m:n + m + pt] = pkg.THETA_HAT0
+    theta = np.array([c[1] for c in cases], dtype=float).reshape(R, -1)
+    P = np.tile(pkg.params(), (R, 1))
+    W = np.zeros((R, nchunks * K, m))
+    for i, c in enumerate(cases):
+        W[i, :N] = pkg.disturbance_signal(N, dt, c[2])
+    tk = np.arange(nchunks * K + 1) * dt
+    tin, win, h = np.empty((R, K)), np.empty((R, K, m)), np.full(R, dt)
+    xout, yout = np.empty((R, K, nx)), np.empty((R, K, ny))
+    chunk = _Bound(_mapped(pkg, "sim_chunk", R), (x, tin, win, theta, P, h),
+                   (xout, yout))
+    max_tau = np.zeros(R)
+    bad = np.zeros(R, dtype=bool)
+    for c in range(nchunks):
+        valid = min(K, N - c * K)
+        tin[:] = tk[c * K:(c + 1) * K]
+        win[:] = W[:, c * K:(c + 1) * K]
+        chunk.run()
+        xs = xout[:, :valid]
+        # NaN fails every comparison, so this also catches NaN and ±inf
+        bad |= ~((xs.max(axis=(1, 2)) <= _BLOW_UP) & (xs.min(axis=(1, 2)) >= -_BLOW_UP))
+        if c == 0:
+            V0 = yout[:, 0, -1].copy()
+        np.maximum(max_tau, np.abs(yout[:, :valid, tau_cols]).max(axis=(1, 2)), out=max_tau)
+        x[:] = xout[:, valid - 1]
+    # y at t = T (Z, τ and V of the final state), as simulate's last row
+    y_end = np.empty((R, ny))
+    final = _Bound(_mapped(pkg, "sim_step", R),
+                   (x, np.full(R, tk[N]), np.zeros((R, m)), theta, P, np.zeros(R)),
+                   (np.empty((R, nx)), y_end))
+    final.run()
+    np.maximum(max_tau, np.abs(y_end[:, tau_cols]).max(axis=1), out=max_tau)
+    out = np.column_stack([np.linalg.norm(y_end[:, :n], axis=1), max_tau, V0, y_end[:, -1],
+                           bad.astype(float)])
+    out[bad, :4] = np.nan
     return out
+
+
+def _batch(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+    return run_group(_package(path), cases, T, dt)
+
+
+def draw_cases(pkg, runs: int, *, seed: int = 0, q_spread: float = 0.5,
+               theta_spread: float = 0.5) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The sweep's runs ``(q0, theta, disturbance seed)``, drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    sim = pkg.metadata["simulation"]
+    base_q = (np.asarray(sim["q0"], dtype=float) if sim["q0"] is not None
+              else pkg.q_from_Z(sim["Z0"]))
+    cases = []
+    for i in range(runs):
+        q0 = base_q + rng.uniform(-q_spread, q_spread, size=base_q.size)
+        theta = pkg.THETA_TRUE * (1 + rng.uniform(-theta_spread, theta_spread,
+                                                  size=pkg.THETA_TRUE.size))
+        cases.append((q0, theta, seed + i))
+    return cases
 
 
 def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float = 1e-3,
@@ -71,37 +158,29 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float =
 
     q0 = spec's initial state + U(−q_spread, q_spread) per coordinate; true θ = nominal ·
     (1 + U(−theta_spread, theta_spread)); disturbance seed = run index + seed.
+
+    The runs are cut into groups of ``batch`` (default 32), one task each. Without
+    ``executor`` the tasks run on a thread pool of ``workers`` threads (default: all cores).
     """
     path = str(Path(package).resolve())
-    pkg = _package(path)
-    rng = np.random.default_rng(seed)
-    sim = pkg.metadata["simulation"]
-    if sim["q0"] is not None:
-        base_q = np.asarray(sim["q0"], dtype=float)
-    else:
-        base_q = pkg.q_from_Z(sim["Z0"])
-    cases = []
-    for i in range(runs):
-        q0 = base_q + rng.uniform(-q_spread, q_spread, size=base_q.size)
-        theta = pkg.THETA_TRUE * (1 + rng.uniform(-theta_spread, theta_spread,
-                                                  size=pkg.THETA_TRUE.size))
-        cases.append((q0, theta, seed + i))
-    own = executor is None
+    cases = draw_cases(_package(path), runs, seed=seed, q_spread=q_spread,
+                       theta_spread=theta_spread)
     nworkers = workers or os.cpu_count() or 1
+    bsize = batch or 32
+    own = executor is None
     if own:
-        executor = ProcessPoolExecutor(max_workers=nworkers)
-    bsize = batch or max(1, -(-runs // (4 * nworkers)))
+        executor = ThreadPoolExecutor(max_workers=nworkers)
     t0 = time.perf_counter()
     try:
         futs = [executor.submit(_batch, path, cases[k:k + bsize], T, dt)
                 for k in range(0, runs, bsize)]
-        rows = [r for f in futs for r in f.result()]
+        rows = np.vstack([f.result() for f in futs])
     finally:
         if own:
             executor.shutdown()
     secs = time.perf_counter() - t0
-    a = np.array([r[:4] for r in rows], dtype=float)
-    return SweepResult(final_Z_norm=a[:, 0], max_tau=a[:, 1], V0=a[:, 2], V_end=a[:, 3],
-                       diverged=np.array([r[4] for r in rows]), seconds=secs,
+    return SweepResult(final_Z_norm=rows[:, 0], max_tau=rows[:, 1], V0=rows[:, 2],
+                       V_end=rows[:, 3], diverged=rows[:, 4] > 0, seconds=secs,
                        runs_per_second=runs / secs, workers=nworkers,
-                       meta={"T": T, "dt": dt, "runs": runs, "seed": seed})
+                       meta={"T": T, "dt": dt, "runs": runs, "seed": seed,
+                             "executor": type(executor).__name__, "batch": bsize})

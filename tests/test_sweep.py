@@ -1,13 +1,13 @@
 """Monte Carlo sweep API: any Executor, reproducible, consistent with single runs."""
 
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 import pytest
 
 from codegen.emit import GenerateConfig, generate
 from codegen.simulate import import_package
-from codegen.sweep import sweep
+from codegen.sweep import draw_cases, sweep
 
 
 @pytest.fixture(scope="module")
@@ -18,18 +18,39 @@ def pkg_dir(tmp_path_factory):
 def test_sweep_with_any_executor_is_reproducible(pkg_dir):
     with ThreadPoolExecutor(max_workers=2) as ex:
         a = sweep(pkg_dir, 6, T=1.0, seed=3, executor=ex, batch=2)
-    b = sweep(pkg_dir, 6, T=1.0, seed=3, workers=2)
-    np.testing.assert_array_equal(a.final_Z_norm, b.final_Z_norm)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        b = sweep(pkg_dir, 6, T=1.0, seed=3, executor=ex, batch=4)
+    c = sweep(pkg_dir, 6, T=1.0, seed=3, workers=2)
+    for r in (b, c):
+        np.testing.assert_array_equal(a.final_Z_norm, r.final_Z_norm)
+        np.testing.assert_array_equal(a.max_tau, r.max_tau)
+        np.testing.assert_array_equal(a.V_end, r.V_end)
     assert not a.diverged.any() and a.runs_per_second > 0
-    assert "6 runs" in a.summary()
+    assert "6 runs" in a.summary() and b.meta["executor"] == "ProcessPoolExecutor"
 
 
-def test_sweep_run_equals_a_single_simulation(pkg_dir):
+@pytest.mark.parametrize("T, dt, theta_spread", [(0.5, 1e-3, 0.5), (2.37, 1e-2, 1.5)])
+def test_sweep_runs_equal_single_simulations(pkg_dir, T, dt, theta_spread):
+    """Every run of a group equals pkg.simulate on the same case, divergences included.
+
+    θ spread 1.5 makes some true masses negative, and those runs blow up; T = 2.37 s at
+    dt = 10 ms ends inside a chunk.
+    """
     pkg = import_package(pkg_dir)
-    res = sweep(pkg_dir, 2, T=0.5, seed=7, q_spread=0.0, theta_spread=0.0, workers=1)
-    q0 = pkg.q_from_Z(pkg.metadata["simulation"]["Z0"])
-    r = pkg.simulate(q0=q0, T=0.5, seed=8)
-    assert res.final_Z_norm[1] == pytest.approx(np.linalg.norm(r["Z"][-1]), rel=1e-12)
+    res = sweep(pkg_dir, 7, T=T, dt=dt, seed=1, theta_spread=theta_spread, batch=3)
+    cases = draw_cases(pkg, 7, seed=1, theta_spread=theta_spread)
+    for i, (q0, theta, seed) in enumerate(cases):
+        try:
+            r = pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed)
+        except pkg.SimulationError:
+            assert res.diverged[i] and np.isnan(res.final_Z_norm[i])
+            continue
+        assert not res.diverged[i]
+        assert res.final_Z_norm[i] == pytest.approx(np.linalg.norm(r["Z"][-1]), rel=1e-13)
+        assert res.max_tau[i] == np.abs(r["tau"]).max()
+        assert (res.V0[i], res.V_end[i]) == (r["V"][0], r["V"][-1])
+    if theta_spread > 1:
+        assert 0 < res.diverged.sum() < 7
 
 
 def test_sweep_verb(pkg_dir, tmp_path, capsys):

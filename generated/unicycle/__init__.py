@@ -199,18 +199,26 @@ def q_from_Z(Z0, q_guess=None, p=None, tol=1e-12):
     raise ValueError(f"{_NAME}: could not find q with Z(q) = {Z0}")
 
 
-def _disturbance(disturbance, N, dt, seed, hold, amplitude, t0=0.0):
+def disturbance_signal(N, dt, seed=None, disturbance="paper", t0=0.0):
+    """The τ_d3 that ``simulate`` applies: an (N, m) array, row k held over step k.
+
+    ``"paper"`` is uniform in [-a, a] per component, held for metadata["simulation"]["hold"]
+    seconds and seeded; None gives zeros; a callable is sampled at t0 + k·dt; an (N, m)
+    array is checked and returned.
+    """
+    sim = metadata["simulation"]
     if disturbance is None:
         return _np.zeros((N, N_V))
     if isinstance(disturbance, str):
         if disturbance != "paper":
             raise ValueError(f"{_NAME}: disturbance must be 'paper', None, an array or a "
                              "callable")
-        rng = _np.random.default_rng(seed)
+        rng = _np.random.default_rng(int(sim["seed"] if seed is None else seed))
+        hold, amplitude = sim["hold"], sim["disturbance"]
         n_hold = int(_math.ceil(N * dt / hold)) + 1
         samples = rng.uniform(-amplitude, amplitude, size=(n_hold, N_V))
-        idx = _np.floor(_np.arange(N) * dt / hold + 1e-9).astype(int)
-        return samples[idx]
+        idx = _np.floor(_np.arange(N) * dt / hold + 1e-9).astype(_np.intp)
+        return _np.take(samples, idx, axis=0)
     if callable(disturbance):
         return _np.array([_vec(disturbance(t0 + k * dt), N_V, "disturbance(t)")
                           for k in range(N)])
@@ -245,7 +253,7 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
     th0 = THETA_HAT0 if theta_hat0 is None else _vec(theta_hat0, N_THETA, "theta_hat0")
     N = int(round(T / dt))
     K = metadata["chunk"]
-    W = _disturbance(disturbance, N, dt, seed, sim["hold"], sim["disturbance"])
+    W = disturbance_signal(N, dt, seed, disturbance)
     nchunks = -(-N // K)
     Wp = _np.zeros((nchunks * K, N_V))
     Wp[:N] = W
@@ -293,4 +301,4 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
 
 
 __all__ = ["functions", "metadata", "compiled", "Controller", "simulate", "params", "q_from_Z",
-           "SimResult", "SimulationError"]
+           "disturbance_signal", "SimResult", "SimulationError"]
