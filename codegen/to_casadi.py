@@ -278,7 +278,7 @@ def build_casadi(law: ControlLaw, prefix: str) -> CasadiModel:
     fns["Y0"] = _function(f"{prefix}_Y0", [q, v, xi, xidot, P], [trx.matrix(d.Y0)],
                             ["q", "v", "xi", "xidot", "p"], ["Y0"])
     cg = controller_graph(t, q, v, th_hat, e_w, P)
-    fns["controller"] = ca.Function(
+    fns["controller"] = _function(
         f"{prefix}_controller", [t, q, v, th_hat, e_w, P],
         [cg["tau"], cg["s"], cg["u_d"], cg["theta_hat_dot"], cg["e_w_dot"]],
         ["t", "q", "v", "theta_hat", "e_w", "p"],
@@ -300,7 +300,7 @@ def build_casadi(law: ControlLaw, prefix: str) -> CasadiModel:
     finite = ca.SX(1.0)
     for i in range(measured.numel()):
         finite = ca.logic_and(finite, ca.fabs(measured[i]) < float("inf"))
-    step = ca.Function(
+    step = _function(
         f"{prefix}_step", [t, q, v, th_hat, e_w, P, dt],
         [cg["tau"], th_hat + dt * cg["theta_hat_dot"], e_w + dt * cg["e_w_dot"], finite],
         ["t", "q", "v", "theta_hat", "e_w", "p", "dt"],
