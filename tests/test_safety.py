@@ -73,8 +73,15 @@ def test_concurrent_generations_do_not_corrupt(tmp_path):
 
 def test_divergence_is_reported_with_time_and_state(gen_dir):
     pkg = import_package(gen_dir / "unicycle")
-    with pytest.raises(pkg.SimulationError, match=r"diverged at t = [0-9.e+-]+ s: state"):
+    with pytest.raises(pkg.SimulationError, match=r"diverged at t = [0-9.e+-]+ s: state") as e:
         pkg.simulate(T=5.0, dt=0.2, p={"k_u2": 1e4, "c": 1e3}, disturbance=None)
+    assert "\n" not in str(e.value)
+    # a true mass below zero blows up too; the time reported is the first bad step's
+    with pytest.raises(pkg.SimulationError) as e:
+        pkg.simulate(theta=[-1.0, 1.0], T=20.0)
+    t_bad = float(str(e.value).split("t = ")[1].split(" s")[0])
+    r = pkg.simulate(theta=[-1.0, 1.0], T=t_bad - 0.01)
+    assert np.abs(np.column_stack([r.q, r.v, r.theta_hat, r.e_w])).max() <= 1e8
 
 
 def test_simulate_rejects_bad_arguments(gen_dir):

@@ -265,30 +265,29 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
     Y = _np.empty((nchunks * K + 1, ny))
     X[0] = x
     tk = _np.arange(nchunks * K + 1) * dt
-    # bind every argument once (CasADi's column-major nx x K is numpy's row-major K x nx)
-    xin, tin, win = x.copy(), _np.empty(K), _np.empty((K, N_V))
+    # the buffers point straight into the trajectory arrays, chunk by chunk: no copies
+    # (CasADi's column-major nx x K is numpy's row-major K x nx, and the rows are contiguous)
     thin, pin, hin = _np.array(th, dtype=float), pv.copy(), _np.array([dt])
-    xout, yout = _np.empty((K, nx)), _np.empty((K, ny))
     buf, run = chunk.buffer()
-    for i, a in enumerate((xin, tin, win, thin, pin, hin)):
+    for i, a in ((3, thin), (4, pin), (5, hin)):
         buf.set_arg(i, memoryview(a))
-    buf.set_res(0, memoryview(xout))
-    buf.set_res(1, memoryview(yout))
     for c in range(nchunks):
         sl = slice(c * K, (c + 1) * K)
-        tin[:] = tk[sl]
-        win[:] = Wp[sl]
+        xs = X[c * K + 1:(c + 1) * K + 1]
+        buf.set_arg(0, memoryview(X[c * K]))
+        buf.set_arg(1, memoryview(tk[sl]))
+        buf.set_arg(2, memoryview(Wp[sl]))
+        buf.set_res(0, memoryview(xs))
+        buf.set_res(1, memoryview(Y[sl]))
         run()
-        X[c * K + 1:(c + 1) * K + 1] = xout
-        Y[sl] = yout
-        xin[:] = xout[-1]
-        if not _np.isfinite(xout).all() or _np.abs(xout).max() > 1e8:
-            bad = ~_np.isfinite(xout).all(axis=1) | (_np.abs(xout).max(axis=1) > 1e8)
-            k = c * K + int(_np.argmax(bad))
-            if k < N:
-                raise SimulationError(
-                    f"{_NAME}: the closed loop diverged at t = {tk[k + 1]:.4g} s: state "
-                    f"{_np.array2string(xout[int(_np.argmax(bad))], precision=4)}")
+        # NaN fails both comparisons, so this also catches NaN and inf
+        if not (xs.max() <= 1e8 and xs.min() >= -1e8):
+            bad = ~((xs.max(axis=1) <= 1e8) & (xs.min(axis=1) >= -1e8))
+            i = int(_np.argmax(bad))
+            if c * K + i < N:
+                state = _np.array2string(xs[i], precision=4, max_line_width=10**6)
+                raise SimulationError(f"{_NAME}: the closed loop diverged at t = "
+                                      f"{tk[c * K + i + 1]:.4g} s: state {state}")
     X = X[:N + 1]
     Y = Y[:N + 1]
     _, Y[N] = [_np.asarray(a).reshape(-1) for a in
