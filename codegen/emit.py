@@ -1,7 +1,8 @@
 """Stage 8: render the generated package from Jinja2 templates, compile, install atomically.
 
 Layout of ``OUT/NAME/``: ``__init__.py`` (functions, metadata, Controller, simulate),
-``metadata.json``, ``NAME_functions.c`` (CasADi C of every function) and its shared library,
+``metadata.json``, ``NAME_functions.c`` and ``NAME_simulation.c`` (CasADi C of every function)
+and their shared library ``NAME_functions.so``,
 ``casadi/*.casadi`` (serialized fallbacks), ``NAME_controller.c/.h`` and ``main.c``
 (standalone C, no CasADi needed). Same spec, same generator version → same bytes.
 """
@@ -58,7 +59,8 @@ class GenerateConfig:
     chained: str = "spec"
     compile: bool = True
     cc: str = "cc"
-    cflags: tuple[str, ...] = ("-O3", "-fPIC", "-shared")
+    cflags: tuple[str, ...] = ("-O3", "-fPIC")
+    ldflags: tuple[str, ...] = ("-shared",)
     chunk: int = CHUNK
 
 
@@ -164,8 +166,10 @@ def render(d: Derivation, law: ControlLaw, cm: CasadiModel, chunk: int = CHUNK
     order = sorted(all_fns)
     files: dict[str, str] = {}
     files["metadata.json"] = json.dumps(meta, indent=2, sort_keys=True) + "\n"
-    c_all = _casadi_c([all_fns[k] for k in order], f"{name}_functions.c")
-    files[f"{name}_functions.c"] = "\n".join(_header(spec, "//")) + "\n" + c_all
+    # two translation units of similar size, compiled in parallel into one library
+    for src, keys in c_sources(name, order).items():
+        body = _casadi_c([all_fns[k] for k in keys], src)
+        files[src] = "\n".join(_header(spec, "//")) + "\n" + body
     ctx = dict(
         header_py=_header(spec, "#"), header_c=_header(spec, "//"), name=name,
         function_names=order, n=cm.n, m=cm.m, r=cm.r, p_theta=cm.p_theta,
@@ -189,16 +193,51 @@ def render(d: Derivation, law: ControlLaw, cm: CasadiModel, chunk: int = CHUNK
     return files, all_fns
 
 
-def _compile(cfg: GenerateConfig, src: Path, lib: Path) -> str | None:
-    """Compile the CasADi C into a shared library; return an error text on failure."""
+SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled")
+
+
+def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
+    """The C files of the package and the functions in each: the closed-loop simulation
+    (the RK4 steps and their 1000-step loops, about half of the code) and the rest."""
+    sim = [k for k in function_names if k in SIMULATION_FUNCTIONS]
+    rest = [k for k in function_names if k not in SIMULATION_FUNCTIONS]
+    return {f"{name}_functions.c": rest, f"{name}_simulation.c": sim}
+
+
+def _compile(cfg: GenerateConfig, sources: list[Path], lib: Path) -> str | None:
+    """Compile the CasADi C into one shared library, the sources in parallel (one
+    compiler per core); return an error text on failure. Only the library is kept."""
     cc = shutil.which(cfg.cc)
     if cc is None:
         return f"no C compiler {cfg.cc!r} on PATH"
-    cmd = [cc, *cfg.cflags, "-o", str(lib.resolve()), str(src.resolve()), "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=src.parent)
-    if res.returncode != 0:
-        return f"{' '.join(cmd)} failed: {res.stderr.strip()[:400]}"
-    return None
+    cwd = lib.parent
+    objs = [src.with_suffix(".o") for src in sources]
+    jobs = max(1, min(len(sources), os.cpu_count() or 1))
+    pending = [[cc, *cfg.cflags, "-c", "-o", o.name, o.with_suffix(".c").name] for o in objs]
+    running: list[tuple[list[str], subprocess.Popen]] = []
+    err = None
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                cmd = pending.pop(0)
+                running.append((cmd, subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE,
+                                                      stderr=subprocess.PIPE, text=True)))
+            cmd, proc = running.pop(0)
+            _, stderr = proc.communicate()
+            if proc.returncode != 0 and err is None:
+                err = f"{' '.join(cmd)} failed: {stderr.strip()[:400]}"
+        if err is None:
+            cmd = [cc, *cfg.ldflags, "-o", lib.name, *[o.name for o in objs], "-lm"]
+            res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+            if res.returncode != 0:
+                err = f"{' '.join(cmd)} failed: {res.stderr.strip()[:400]}"
+    finally:
+        for _, proc in running:
+            proc.kill()
+            proc.wait()
+        for o in objs:
+            o.unlink(missing_ok=True)
+    return err
 
 
 @contextlib.contextmanager
@@ -255,7 +294,7 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
             if cfg.compile:
                 say("compiling")
                 t3 = time.perf_counter()
-                err = _compile(cfg, tmp / f"{spec.name}_functions.c",
+                err = _compile(cfg, [tmp / f for f in c_sources(spec.name, sorted(fns))],
                                tmp / f"{spec.name}_functions.so")
                 timings["compile"] = time.perf_counter() - t3
                 if err:

@@ -103,7 +103,8 @@ def test_generating_twice_gives_identical_bytes(pkg_dir, derived, tmp_path):
 
 def test_package_layout(pkg_dir):
     names = set(_files(pkg_dir))
-    for f in ("__init__.py", "metadata.json", "unicycle_functions.c", "unicycle_functions.so",
+    for f in ("__init__.py", "metadata.json", "unicycle_functions.c", "unicycle_simulation.c",
+              "unicycle_functions.so",
               "unicycle_controller.c", "unicycle_controller.h", "main.c"):
         assert f in names, f
     for k in ("Z", "u", "M3", "C3", "G3", "B3", "Phi", "N", "controller", "plant", "V",
@@ -131,7 +132,7 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         blob = _decode_casadi(raw) if rel.endswith(".casadi") else raw
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
-    assert n_text == 5
+    assert n_text == 6  # __init__.py, two CasADi C files, controller .c/.h, main.c
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 
@@ -267,19 +268,24 @@ def test_imports_with_only_numpy_and_casadi_after_relocation(pkg, pkg_dir, tmp_p
 # without a compiler: the serialized functions
 # ---------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("how", ["no-compile", "bad-cc"])
+@pytest.mark.parametrize("how", ["no-compile", "bad-cc", "compile-error"])
 def test_fallback_to_serialized_functions(how, pkg, pkg_dir, derived, tmp_path):
     if how == "no-compile":
         cfg = GenerateConfig(out=tmp_path, compile=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             g = _generate_cached(derived, "unicycle", cfg)
-    else:
+    elif how == "bad-cc":
         cfg = GenerateConfig(out=tmp_path, cc="definitely-not-a-compiler")
         with pytest.warns(UserWarning, match="definitely-not-a-compiler"):
             g = _generate_cached(derived, "unicycle", cfg)
+    else:  # the compiler runs and fails on both sources
+        cfg = GenerateConfig(out=tmp_path, cflags=("-O3", "-fPIC", "--no-such-flag"))
+        with pytest.warns(UserWarning, match=r"unicycle_\w+\.c failed: .*no-such-flag"):
+            g = _generate_cached(derived, "unicycle", cfg)
     assert g.compiled is False
     assert not (g.path / "unicycle_functions.so").exists()
+    assert not list(g.path.glob("*.o"))
     assert _files(g.path) == _files(pkg_dir, skip_so=True)
     with pytest.warns(UserWarning, match="serialized"):
         mod = import_package(g.path)
