@@ -671,8 +671,9 @@ def section_generation(quick: bool) -> dict:
                       ["model", "n", "p", *short, "derive", "law", "codegen", "compile",
                        "total", "+import"], rows,
                       "derive = the sum of the stages on its left; law = control law + "
-                      "CasADi graphs; codegen = C/templates; compile = cc -O3; total = "
-                      "generate() wall; +import = process wall incl. imports."
+                      "CasADi graphs; codegen = C/templates; compile = cc -O3 (2 files "
+                      "in parallel) + link; total = generate() wall; +import = process "
+                      "wall incl. imports."
                       + _errors(per_model))
         growth, grows = {}, []
         for k in ks:
