@@ -359,11 +359,15 @@ def test_controller_defaults(pkg):
     (0.0, [0.1, 0.2, 0.3], [float("inf"), 0.2], 1e-3),
     (float("nan"), [0.1, 0.2, 0.3], [0.1, 0.2], 1e-3),
     (0.0, [0.1, 0.2, 0.3], [0.1, 0.2], float("nan")),
-], ids=["q-short", "q-long", "v-short", "q-2d", "q-nan", "v-inf", "t-nan", "dt-nan"])
+    ("0.1", [0.1, 0.2, 0.3], [0.1, 0.2], 1e-3),
+    (0.0, [0.1, 0.2, 0.3], [0.1, 0.2], None),
+    (0.0, [0.1, "a", 0.3], [0.1, 0.2], 1e-3),
+], ids=["q-short", "q-long", "v-short", "q-2d", "q-nan", "v-inf", "t-nan", "dt-nan", "t-str",
+        "dt-none", "q-str"])
 def test_controller_step_rejects_bad_input(pkg, t, q, v, dt):
     c = pkg.Controller()
     th0, ew0 = c.theta_hat, c.e_w
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^unicycle: step (needs numbers|got a non-finite)"):
         c.step(t, q, v, dt)
     # a rejected step leaves the controller state alone
     np.testing.assert_array_equal(c.theta_hat, th0)

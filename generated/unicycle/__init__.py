@@ -142,11 +142,14 @@ class Controller:
             for i, a in enumerate((self._tau, self._th[1 - k], self._ew[1 - k], self._ok)):
                 buf.set_res(i, memoryview(a))
             self._evals.append((buf, ev))
+        # scalar slots through memoryviews: cheaper per call than numpy item assignment
+        self._tm, self._dtm, self._okm = (memoryview(a) for a in (self._t, self._dt, self._ok))
         self.reset()
 
     def reset(self):
         """Back to θ̂(0) and e_w(0) = 0."""
         self._cur = 0
+        self._run, self._run_next = self._evals[0][1], self._evals[1][1]
         self._th[0][:] = self.theta_hat0
         self._ew[0][:] = 0.0
 
@@ -165,16 +168,17 @@ class Controller:
                 raise ValueError
             self._q[:] = q
             self._v[:] = v
+            self._tm[0] = t
+            self._dtm[0] = dt
         except (TypeError, ValueError):
-            raise ValueError(f"{_NAME}: step needs q with {N_Q} and v with {N_V} numbers, "
-                             f"got {q!r} and {v!r}") from None
-        self._t[0] = t
-        self._dt[0] = dt
-        self._evals[self._cur][1]()
-        if self._ok[0] != 1.0:
+            raise ValueError(f"{_NAME}: step needs numbers t and dt, q with {N_Q} and v with "
+                             f"{N_V} numbers, got t={t!r}, q={q!r}, v={v!r}, dt={dt!r}") from None
+        self._run()
+        if self._okm[0] != 1.0:
             raise ValueError(f"{_NAME}: step got a non-finite input: t={t}, "
                              f"q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}")
         self._cur = 1 - self._cur
+        self._run, self._run_next = self._run_next, self._run
         return self._tau.copy()
 
 
