@@ -786,8 +786,9 @@ def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
     text = table("4. Monte Carlo sweep, unicycle (codegen.sweep.sweep)",
                  ["runs (dt 1 ms, disturbed)", "workers", "wall s", "runs/s", "core-us/step",
                   "diverged"], rows,
-                 r.summary() + ". Groups of 32 runs go through sim_chunk.map(32), one task "
-                 "per group; the default runs the tasks on a thread pool (CasADi releases "
+                 r.summary() + f". Groups of {r.meta['batch']} runs go through "
+                 f"sim_chunk.map({r.meta['batch']}), one task per group; the default runs "
+                 "the tasks on a thread pool (CasADi releases "
                  "the GIL). The process row includes the pool start-up and one package "
                  f"import per worker; identical results: {same}.")
     return {"table": text, "runs": runs, "workers": workers, "seconds": r.seconds,

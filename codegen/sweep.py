@@ -159,14 +159,16 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float =
     q0 = spec's initial state + U(−q_spread, q_spread) per coordinate; true θ = nominal ·
     (1 + U(−theta_spread, theta_spread)); disturbance seed = run index + seed.
 
-    The runs are cut into groups of ``batch`` (default 32), one task each. Without
-    ``executor`` the tasks run on a thread pool of ``workers`` threads (default: all cores).
+    The runs are cut into groups of ``batch`` (default 32, or runs / workers when that is
+    smaller), one task each. Without ``executor`` the tasks run on a thread pool of
+    ``workers`` threads (default: all cores).
     """
     path = str(Path(package).resolve())
     cases = draw_cases(_package(path), runs, seed=seed, q_spread=q_spread,
                        theta_spread=theta_spread)
     nworkers = workers or os.cpu_count() or 1
-    bsize = batch or 32
+    # groups of 32, fewer when that leaves a worker idle
+    bsize = batch or max(1, min(32, -(-runs // nworkers)))
     own = executor is None
     if own:
         executor = ThreadPoolExecutor(max_workers=nworkers)
