@@ -36,9 +36,11 @@ during the evaluation):
   sympy compute minimal polynomials, whose cost explodes with the number of radicals
   (seconds for 11 square roots);
 * as a last line of defence, building stops with an error once it has taken more than
-  :data:`TIME_BUDGET` seconds.  This one depends on the machine; expressions of normal
-  size take milliseconds, only inputs of several thousand characters with hundreds of
-  function calls come near it.
+  :data:`TIME_BUDGET` seconds, also in the middle of one long sympy call (an alarm signal,
+  in the main thread; elsewhere a check between nodes).  This one depends on the machine;
+  expressions of normal size take milliseconds, only inputs of several thousand characters
+  with hundreds of function calls, or sympy's slow paths on complex constants
+  (``atan2(acos(pi), acos(pi))``), come near it.
 
 Results that contain ``zoo``, ``nan``, ``oo`` or ``-oo`` (``1/0``, ``log(0)``, ``tan(pi/2)``)
 are refused.
@@ -47,10 +49,13 @@ are refused.
 from __future__ import annotations
 
 import ast
+import contextlib
 import difflib
 import math
 import numbers
 import re
+import signal
+import threading
 import time
 import unicodedata
 import warnings
@@ -117,6 +122,36 @@ MAX_ROOT_BITS = 512  #: same bound where sympy may factor the number (roots, fun
 MAX_NUMERIC_IRRATIONALS = 6  #: irrational constants (radicals, functions of numbers)
 _BIG_ROOT_BITS = 64  #: a root of a base with bigger numbers counts as an irrational constant
 TIME_BUDGET = 5.0  #: seconds of sympy work allowed for one expression (a last resort)
+
+
+class _OverBudget(BaseException):
+    """Raised by the alarm; a BaseException so that sympy's ``except Exception`` blocks
+    cannot swallow it."""
+
+
+@contextlib.contextmanager
+def _hard_limit(seconds: float):
+    """Interrupt the block after ``seconds`` (SIGALRM), also inside one long sympy call
+    (``atan2(acos(pi), acos(pi))`` runs for a minute), where the cooperative check between
+    nodes never gets control. Only in the main thread and when no other timer is set;
+    elsewhere the cooperative check is the limit."""
+    usable = (seconds > 0 and hasattr(signal, "setitimer")
+              and threading.current_thread() is threading.main_thread()
+              and signal.getitimer(signal.ITIMER_REAL)[0] == 0)
+    if not usable:
+        yield
+        return
+
+    def _ring(signum, frame):
+        raise _OverBudget
+
+    previous = signal.signal(signal.SIGALRM, _ring)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 MAX_MATRIX_ENTRIES = 10_000  #: entries of one matrix
 
 _SHOW_CHARS = 60
@@ -440,13 +475,18 @@ class _Parser:
         self.check_irrationals(len(set(self.charged.values())))
         self.deadline = time.perf_counter() + TIME_BUDGET
         try:
-            result = self.build(body)
+            with _hard_limit(TIME_BUDGET):
+                result = self.build(body)
             if not isinstance(result, sp.Expr):
                 raise self.fail(f"{_show(self.text)} is not a scalar expression")
             if result.has(*_SPECIAL, sp.AccumBounds):
                 raise self.fail(f"{_show(self.text)} evaluates to an infinite or undefined value")
         except ExpressionError:
             raise
+        except _OverBudget:
+            raise self.fail(
+                f"expression {_show(self.text)} is too expensive to evaluate (over {TIME_BUDGET} s)"
+            ) from None
         except (RecursionError, MemoryError):
             raise self.fail(f"expression {_show(self.text)} is too complex") from None
         except Exception as exc:  # sympy failing on odd but grammatical input

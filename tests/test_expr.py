@@ -7,6 +7,7 @@ import builtins
 import contextlib
 import os
 import random
+import signal
 import subprocess
 import time
 from collections.abc import Iterator
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import sympy as sp
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import codegen.expr as expr_module
@@ -446,18 +447,39 @@ def test_irrational_constants_are_counted_once() -> None:
     ],
     ids=short_id,
 )
-def test_hard_constants_within_the_bounds_are_fast(text: str) -> None:
-    start = time.perf_counter()
+def test_hard_constants_are_settled_by_the_static_bounds(text: str,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Parsed or refused by a bound, never left to the (machine-dependent) time budget."""
+    monkeypatch.setattr(expr_module, "TIME_BUDGET", 2.0)
     try:
         parse(text)
-    except ExpressionError:
-        pass
-    assert time.perf_counter() - start < 1.0
+    except ExpressionError as exc:
+        assert "too expensive" not in str(exc), str(exc)
 
 
 def test_time_budget(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(expr_module, "TIME_BUDGET", -1.0)
     assert "is too expensive to evaluate" in refused("x + y")
+
+
+def test_time_budget_interrupts_one_long_sympy_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A single sympy call that runs long (atan2(acos(pi), acos(pi)) takes a minute) is cut
+    off by the alarm; the cooperative check between nodes would only see it afterwards."""
+    finished: list[int] = []
+
+    def slow_atan2(a: sp.Basic, b: sp.Basic) -> sp.Basic:
+        time.sleep(3.0)
+        finished.append(1)
+        return sp.atan2(a, b)
+
+    monkeypatch.setattr(expr_module, "TIME_BUDGET", 0.2)
+    monkeypatch.setitem(expr_module.FUNCTIONS, "atan2", slow_atan2)
+    assert "is too expensive to evaluate (over 0.2 s)" in refused("atan2(x, y)")
+    assert finished == []
+    # the alarm is gone afterwards
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    monkeypatch.setitem(expr_module.FUNCTIONS, "atan2", sp.atan2)
+    assert parse("atan2(x, y)") == sp.atan2(x, y)
 
 
 # --------------------------------------------------------------------------------------
@@ -695,16 +717,30 @@ injection_mix = st.tuples(st.sampled_from(INJECTIONS), grammarish, grammarish).m
 any_code_point = st.characters(exclude_categories=())
 
 
+@contextlib.contextmanager
+def fuzz_budget(seconds: float = 0.3) -> Iterator[None]:
+    """A time budget well below hypothesis' 1 s deadline, so that a costly input is a
+    refusal rather than a flaky deadline failure."""
+    old = expr_module.TIME_BUDGET
+    expr_module.TIME_BUDGET = seconds
+    try:
+        yield
+    finally:
+        expr_module.TIME_BUDGET = old
+
+
 @settings(deadline=1000, max_examples=300, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(st.text(max_size=80), st.text(any_code_point, max_size=20)))
 def test_fuzz_random_text(text: str) -> None:
-    parse_safely(text)
+    with fuzz_budget():
+        parse_safely(text)
 
 
 @settings(deadline=1000, max_examples=400, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(grammarish, injection_mix))
 def test_fuzz_grammarish_text(text: str) -> None:
-    parse_safely(text)
+    with fuzz_budget():
+        parse_safely(text)
 
 
 # ---- random trees of the allowed grammar --------------------------------------------
@@ -824,22 +860,34 @@ def _same(got: sp.Expr, want: sp.Expr) -> bool:
     return True
 
 
+def _oracle(tree: tuple) -> sp.Expr | None:
+    try:
+        return evaluate(tree)
+    except Undefined:
+        return None
+
+
 @settings(deadline=1000, max_examples=250, suppress_health_check=[HealthCheck.too_slow])
 @given(trees, st.booleans())
+# found by CI: sympy's atan2 of two equal complex constants runs for about a minute
+@example(("call", "tan", ("atan2", ("call", "acos", ("name", "pi")),
+                          ("call", "acos", ("name", "pi")))), False)
 def test_fuzz_random_trees(tree: tuple, minimal_parens: bool) -> None:
     text = render(tree)
     if minimal_parens:
         text = ast.unparse(ast.parse(text, mode="eval"))
-    try:
-        want = evaluate(tree)
-    except Undefined:
-        want = None
-    try:
-        got = parse(text)
-    except ExpressionError as exc:
-        message = str(exc)
-        assert want is None or any(r in message for r in RESOURCE_REFUSALS), (text, message)
-        return
+    # the parser first, under a budget below the deadline: the oracle repeats its sympy
+    # calls (cached then), and is not asked about inputs refused for their cost
+    with fuzz_budget():
+        try:
+            got = parse(text)
+        except ExpressionError as exc:
+            message = str(exc)
+            if any(r in message for r in RESOURCE_REFUSALS):
+                return
+            assert _oracle(tree) is None, (text, message)
+            return
+    want = _oracle(tree)
     assert want is not None, f"{text!r} should have been refused, got {got}"
     assert _same(got, want), (text, got, want)
 
