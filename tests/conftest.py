@@ -1,8 +1,10 @@
 import functools
+from pathlib import Path
 
 import pytest
 
 import codegen
+from codegen.emit import GenerateConfig, generate
 
 #: Models to leave out of the generated-code loops if their generation ever gets too slow
 #: for CI (their derivation and property checks still run in tests/test_models.py).
@@ -23,3 +25,18 @@ def _derived(name: str):
 def derived():
     """Derivations of bundled models, cached across the test session."""
     return _derived
+
+
+@pytest.fixture(scope="session")
+def shared_package(tmp_path_factory, derived):
+    """``shared_package(name)``: the package of a bundled model, generated once per session
+    (from the cached derivation) into a directory every test file shares."""
+    base = tmp_path_factory.getbasetemp() / "nhcodegen-shared"
+
+    def get(name: str) -> Path:
+        pkg = base / name
+        if not (pkg / "metadata.json").is_file():
+            generate(derived(name), GenerateConfig(out=base))
+        return pkg
+
+    return get

@@ -21,18 +21,9 @@ CFLAGS = ["-O2", "-std=c99", "-Wall", "-Werror"]
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler 'cc' on PATH")
 
 
-def _shared_package(tmp_path_factory, name: str) -> Path:
-    """``name`` generated once per session into a directory shared by the test files."""
-    base = tmp_path_factory.getbasetemp() / "nhcodegen-shared"
-    pkg = base / name
-    if not (pkg / "metadata.json").is_file():
-        generate(name, GenerateConfig(out=base))
-    return pkg
-
-
 @pytest.fixture(scope="session")
-def unicycle_dir(tmp_path_factory) -> Path:
-    return _shared_package(tmp_path_factory, "unicycle")
+def unicycle_dir(shared_package) -> Path:
+    return shared_package("unicycle")
 
 
 @pytest.fixture(scope="session")

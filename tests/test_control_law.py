@@ -18,7 +18,6 @@ import pytest
 
 import codegen
 from codegen.control_law import control_law
-from codegen.emit import GenerateConfig, generate
 from codegen.simulate import import_package
 from codegen.spec import MODELS_DIR
 from codegen.to_casadi import build_casadi
@@ -28,18 +27,9 @@ RTOL = 1e-10
 CONTROLLER_OUT = ("tau", "s", "u_d", "theta_hat_dot", "e_w_dot")
 
 
-def _shared_package(tmp_path_factory, name: str) -> Path:
-    """``name`` generated once per session into a directory shared by the test files."""
-    base = tmp_path_factory.getbasetemp() / "nhcodegen-shared"
-    pkg = base / name
-    if not (pkg / "metadata.json").is_file():
-        generate(name, GenerateConfig(out=base))
-    return pkg
-
-
 @pytest.fixture(scope="session")
-def unicycle_pkg(tmp_path_factory):
-    return import_package(_shared_package(tmp_path_factory, "unicycle"))
+def unicycle_pkg(shared_package):
+    return import_package(shared_package("unicycle"))
 
 
 # ---------------------------------------------------------------------------------------

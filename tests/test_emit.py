@@ -26,15 +26,6 @@ GOLDEN = REPO / "generated" / "unicycle"
 TEXT_WITH_HEADER = (".py", ".c", ".h")
 
 
-def _shared_package(tmp_path_factory, name: str) -> Path:
-    """``name`` generated once per session into a directory shared by the test files."""
-    base = tmp_path_factory.getbasetemp() / "nhcodegen-shared"
-    pkg = base / name
-    if not (pkg / "metadata.json").is_file():
-        generate(name, GenerateConfig(out=base))
-    return pkg
-
-
 def _generate_cached(derived, name: str, cfg: GenerateConfig):
     """generate() handed the session's cached derivation of the bundled spec."""
     return generate(derived(name), cfg)
@@ -59,8 +50,8 @@ def _decode_casadi(raw: bytes) -> bytes:
 
 
 @pytest.fixture(scope="session")
-def pkg_dir(tmp_path_factory) -> Path:
-    return _shared_package(tmp_path_factory, "unicycle")
+def pkg_dir(shared_package) -> Path:
+    return shared_package("unicycle")
 
 
 @pytest.fixture(scope="session")

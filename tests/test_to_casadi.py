@@ -4,7 +4,6 @@ functions against direct numeric evaluation of the derivation's sympy expression
 from __future__ import annotations
 
 import zlib
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -12,7 +11,6 @@ import pytest
 import sympy as sp
 from conftest import GENERATED_MODELS as MODELS  # noqa: E402
 
-from codegen.emit import GenerateConfig, generate
 from codegen.errors import GenerationError
 from codegen.simulate import import_package
 from codegen.to_casadi import Translator
@@ -20,26 +18,13 @@ from codegen.to_casadi import Translator
 RTOL = 1e-10
 
 
-def _shared_package(tmp_path_factory, name: str, derived=None) -> Path:
-    """``name`` generated once per session into a directory shared by the test files.
-
-    With ``derived`` (the conftest cache) the generator is handed the cached derivation of
-    the bundled spec instead of deriving it a second time.
-    """
-    base = tmp_path_factory.getbasetemp() / "nhcodegen-shared"
-    pkg = base / name
-    if not (pkg / "metadata.json").is_file():
-        generate(name if derived is None else derived(name), GenerateConfig(out=base))
-    return pkg
-
-
 @pytest.fixture(scope="session")
-def package(tmp_path_factory, derived):
+def package(shared_package):
     cache = {}
 
     def get(name):
         if name not in cache:
-            cache[name] = import_package(_shared_package(tmp_path_factory, name, derived))
+            cache[name] = import_package(shared_package(name))
         return cache[name]
 
     return get
