@@ -17,6 +17,7 @@ import sympy as sp
 
 from .derive import Derivation
 from .errors import SpecError
+from .names import Gain
 from .symbolic import simp, simp_matrix
 
 
@@ -95,13 +96,13 @@ def _gains(d: Derivation) -> Gains:
         return sym
 
     known = tuple(add(s, v) for s, v in spec.known)
-    k_u = tuple(add(sp.Symbol(f"k_u{i + 1}", positive=True), ct.k_u[i]) for i in range(m))
+    k_u = tuple(add(Gain(f"k_u{i + 1}", positive=True), ct.k_u[i]) for i in range(m))
     rho = []
     for j, row in enumerate(d.rho):
         for i, s in enumerate(row):
             rho.append(add(s, ct.rho[j][i]))
-    c = add(sp.Symbol("c", positive=True), ct.c)
-    Lam = sp.Matrix(m, m, lambda i, j: add(sp.Symbol(f"Lambda_{i + 1}_{j + 1}", real=True),
+    c = add(Gain("c", positive=True), ct.c)
+    Lam = sp.Matrix(m, m, lambda i, j: add(Gain(f"Lambda_{i + 1}_{j + 1}", real=True),
                                            ct.Lambda[i][j]))
     Gam = ct.Gamma
     if p and len(Gam) != p:
@@ -110,14 +111,14 @@ def _gains(d: Derivation) -> Gains:
                         f"{', '.join(map(str, d.theta))}), got {len(Gam)} x {len(Gam)}")
     diagonal = all(Gam[i][j] == 0 for i in range(p) for j in range(p) if i != j)
     if diagonal:
-        gsyms = tuple(add(sp.Symbol(f"Gamma_{i + 1}", positive=True), Gam[i][i])
+        gsyms = tuple(add(Gain(f"Gamma_{i + 1}", positive=True), Gam[i][i])
                       for i in range(p))
         Ginv = sp.diag(*[1 / g for g in gsyms]) if p else sp.zeros(0, 0)
     else:
         if p > 3:
             raise SpecError(spec.source, "controller.Gamma",
                             "a non-diagonal Gamma is supported up to 3 x 3; give a diagonal")
-        G = sp.Matrix(p, p, lambda i, j: sp.Symbol(f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}",
+        G = sp.Matrix(p, p, lambda i, j: Gain(f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}",
                                                    real=True))
         gsyms = []
         for i in range(p):
@@ -125,16 +126,16 @@ def _gains(d: Derivation) -> Gains:
                 gsyms.append(add(G[i, j], Gam[i][j]))
         gsyms = tuple(gsyms)
         Ginv = simp_matrix(G.inv())
-    phi = add(sp.Symbol("phi", positive=True), ct.phi)
-    sigma = add(sp.Symbol("sigma", nonnegative=True), ct.sigma)
+    phi = add(Gain("phi", positive=True), ct.phi)
+    sigma = add(Gain("sigma", nonnegative=True), ct.sigma)
     # ablation switches (1 = the paper's law): scale the sliding term and the adaptation
-    sliding_scale = add(sp.Symbol("sliding_scale", nonnegative=True), 1.0)
-    adapt_scale = add(sp.Symbol("adapt_scale", nonnegative=True), 1.0)
+    sliding_scale = add(Gain("sliding_scale", nonnegative=True), 1.0)
+    adapt_scale = add(Gain("adapt_scale", nonnegative=True), 1.0)
     heat = []
     h = ct.heat
     for nm, vals_ in (("heat_a", h.a), ("heat_b", h.b), ("heat_beta", h.beta)):
         for i, val in enumerate(vals_):
-            heat.append(add(sp.Symbol(f"{nm}{i + 1}", real=True), val))
+            heat.append(add(Gain(f"{nm}{i + 1}", real=True), val))
     return Gains(known=known, k_u=k_u, rho=tuple(rho), c=c, Lambda=Lam, Gamma_inv=Ginv,
                  gamma_syms=gsyms, phi=phi, sigma=sigma, sliding_scale=sliding_scale,
                  adapt_scale=adapt_scale, heat=tuple(heat), names=tuple(names),

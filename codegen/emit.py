@@ -14,6 +14,7 @@ import fcntl
 import json
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 import time
@@ -246,16 +247,55 @@ def _compile(cfg: GenerateConfig, sources: list[Path], lib: Path) -> str | None:
     return err
 
 
+def check_target(target: Path) -> None:
+    """Refuse (one line, exit 2) to write ``target`` unless it is free or ours to replace.
+
+    Ours: an empty directory, or one holding a ``metadata.json`` that this generator wrote
+    for a model of the same name. Files, symlinks and any other directory are the user's.
+    """
+    out = target.parent
+    if out.exists() and not out.is_dir() or out.is_symlink() and not out.is_dir():
+        raise GenerationError(str(out), "--out", "is not a directory")
+    if not os.path.lexists(target):
+        return
+    if target.is_symlink() or not target.is_dir():
+        raise GenerationError(str(target), "exists and is not a directory this generator "
+                              "made; refusing to replace it (remove it or choose --out)")
+    if not any(target.iterdir()):
+        return
+    try:
+        meta = json.loads((target / "metadata.json").read_text(encoding="utf-8"))
+        ours = (isinstance(meta, dict) and meta.get("name") == target.name
+                and str(meta.get("generator", "")).startswith("nhcodegen "))
+    except (OSError, ValueError):
+        ours = False
+    if not ours or (target / "metadata.json").is_symlink():
+        raise GenerationError(str(target), "exists and holds no metadata.json of a package "
+                              "this generator made; refusing to replace it (remove it or "
+                              "choose --out)")
+
+
 @contextlib.contextmanager
 def _lock(target: Path):
+    """An exclusive lock on ``OUT/.NAME.lock``: created if missing, never truncated, and
+    never through a symlink (O_NOFOLLOW), so the lock cannot damage another file."""
     target.parent.mkdir(parents=True, exist_ok=True)
     lockfile = target.parent / f".{target.name}.lock"
-    with open(lockfile, "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    try:
+        fd = os.open(lockfile, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise GenerationError(str(lockfile), f"cannot open the lock file ({exc.strerror}; "
+                              "a symlink is refused)") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise GenerationError(str(lockfile), "the lock file is not a regular file")
+        fcntl.flock(fd, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | None = None, *,
@@ -269,12 +309,15 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     say = progress or (lambda _m: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    d = spec if isinstance(spec, Derivation) else None
     if isinstance(spec, Derivation):
-        d = spec
-        spec = d.spec
-    else:
-        if isinstance(spec, str | Path):
-            spec = load_model(spec)
+        spec = spec.spec
+    elif isinstance(spec, str | Path):
+        spec = load_model(spec)
+    out = Path(cfg.out)
+    target = out / spec.name
+    check_target(target)  # before the work; again under the lock
+    if d is None:
         d = derive(spec, chained=cfg.chained, progress=say)
     timings["derive"] = time.perf_counter() - t0
     say("control law (23)-(33)")
@@ -286,10 +329,9 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     t2 = time.perf_counter()
     files, fns = render(d, law, cm, cfg.chunk)
     timings["codegen"] = time.perf_counter() - t2
-    out = Path(cfg.out)
-    target = out / spec.name
     compiled = False
     with _lock(target):
+        check_target(target)
         tmp = Path(tempfile.mkdtemp(prefix=f".{spec.name}.tmp-", dir=out))
         try:
             for rel, text in files.items():
@@ -319,8 +361,9 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
 
 def _swap(tmp: Path, target: Path) -> None:
     """Replace ``target`` by ``tmp`` with renames only, so a crash leaves one of the two."""
-    if target.exists():
-        old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    if os.path.lexists(target):
+        # onto an empty directory of our own: rename never replaces anything of the user's
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
         os.rename(target, old)
         try:
             os.rename(tmp, target)

@@ -101,11 +101,15 @@ def regressor(sk: SkewForm) -> Regressor:
         defs.append(sp.Mul(*[s**e for s, e in zip(phys, mo, strict=True)]))
     cols, defs, merges = _merge_dependent(cols, defs, spec.source)
     theta, base = [], []
-    used = {s.name for s in spec.q} | {s.name for s, _ in spec.known}
+    # a lumped parameter gets a name no spec symbol has (else sympy would merge the two)
+    used = ({s.name for s in spec.q} | {s.name for s, _ in spec.known}
+            | {p.name for p in phys} | set(spec.inputs))
     for k, d in enumerate(defs):
         nm = _name(d, k)
-        if not d.is_Symbol and (nm in used or nm in {p.name for p in phys}):
-            nm = f"theta{k + 1}"
+        if not d.is_Symbol:
+            tries = iter([f"theta{k + 1}"] + [f"theta{k + 1}_{i}" for i in range(1, len(used) + 2)])
+            while nm in used:
+                nm = next(tries)
         used.add(nm)
         sym = d if d.is_Symbol else sp.Symbol(nm, real=True)
         theta.append(sym)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .errors import SpecError
+from .names import Gain
 from .reduction import Check
 from .symbolic import simp, simp_matrix, zero_test
 from .transformed import Transformed
@@ -89,7 +90,7 @@ def skew_form(tr: Transformed) -> SkewForm:
             raise SpecError(spec.source, f"controller.rho[{j}]",
                             f"chain {j + 1} has n_{j + 1} = {nj}: needs n_j - 2 = {need} gains "
                             f"rho_{{{j + 1},1..{need}}}, got {len(rho_vals[j])}")
-        rho.append(tuple(sp.Symbol(f"rho_{j + 1}_{i + 1}", positive=True) for i in range(need)))
+        rho.append(tuple(Gain(f"rho_{j + 1}_{i + 1}", positive=True) for i in range(need)))
     rho_t = tuple(rho)
     Psi = psi_matrix(n, ch.chains, rho_t)
     Z = simp_matrix(Psi * ch.X)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import difflib
 import hashlib
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,13 +20,12 @@ import numpy as np
 import sympy as sp
 
 from .errors import SpecError
-from .expr import CONSTANTS, FUNCTIONS, parse_expr, parse_matrix
+from .escape import printable_ascii
+from .expr import parse_expr, parse_matrix
+from .names import name_problem
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
-#: Names the generator uses itself; a spec may not declare them.
-RESERVED = set(FUNCTIONS) | set(CONSTANTS) | {"t", "E", "I", "oo", "nan", "zoo", "S", "N"}
-RESERVED_PATTERN = re.compile(r"^(v|u|z|xi|xidot|e_w|theta_hat|tau_d)\d+$|^_|_dot$")
 
 HEAT_KINDS = ("norm2_sin", "sin_sum", "tanh_sum")
 SWITCHING = ("sign", "sat", "tanh")
@@ -158,8 +156,17 @@ def list_models() -> list[str]:
 
 
 def resolve(name_or_path: str | Path) -> Path:
-    """Map a bundled model name or a path to the spec file."""
+    """Map a bundled model name or a path to the spec file.
+
+    A bare word (a str with no path separator and no ``.toml``) names a bundled model when
+    one exists, so a file or directory of that name in the current directory cannot shadow
+    it; anything else, and a :class:`~pathlib.Path`, is a path.
+    """
     p = Path(name_or_path)
+    text = str(name_or_path)
+    bare = isinstance(name_or_path, str) and "/" not in text and p.suffix != ".toml"
+    if bare and (MODELS_DIR / f"{text}.toml").is_file():
+        return MODELS_DIR / f"{text}.toml"
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise SpecError(str(p), "", "no such spec file")
@@ -200,7 +207,8 @@ class _Reader:
         return _Reader(self.source, f"{self.prefix}{table}.")
 
     def fail(self, key: str, problem: str) -> SpecError:
-        return SpecError(self.source, f"{self.prefix}{key}", problem)
+        # a TOML key may hold any text: shown escaped so the error stays one line
+        return SpecError(self.source, printable_ascii(f"{self.prefix}{key}"), problem)
 
     def table(self, data: dict, key: str, *, required: bool = True) -> dict:
         val = _get(data, key)
@@ -220,9 +228,6 @@ class _Reader:
             return []
         if not isinstance(val, list) or not all(isinstance(v, str) for v in val):
             raise self.fail(key, "expected a list of names (strings)")
-        for v in val:
-            if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", v):
-                raise self.fail(key, f"{v!r} is not a valid name")
         return val
 
     def number(self, data: dict, key: str, default: float | None = None, *,
@@ -312,8 +317,11 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise rd.fail(k, f"unknown top-level key{hint}")
     name = data.get("name")
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
-        raise rd.fail("name", "missing or not an identifier (letters, digits, _)")
+    if name is None:
+        raise rd.fail("name", "missing (the model name: letters, digits, _)")
+    problem = name_problem(name, kind="model")
+    if problem:
+        raise rd.fail("name", problem)
     summary = data.get("summary", "")
     if not isinstance(summary, str):
         raise rd.fail("summary", "expected a string")
@@ -332,8 +340,9 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     declared: dict[str, str] = {}
 
     def declare(nm: str, key: str) -> None:
-        if nm in RESERVED or RESERVED_PATTERN.search(nm):
-            raise rd.fail(key, f"name {nm!r} is reserved by the generator")
+        problem = name_problem(nm, kind="known" if key == "parameters.known" else "name")
+        if problem:
+            raise rd.fail(key, problem)
         if nm in declared:
             raise rd.fail(key, f"duplicate name {nm!r} (already declared in {declared[nm]})")
         declared[nm] = key
