@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -16,48 +17,150 @@ from .errors import SpecError
 
 RESULT_KEYS = ("t", "q", "v", "Z", "u", "tau", "theta_hat", "e_w", "V")
 
+#: How ``simulate``/``sweep`` (:func:`ensure_package`) read their TARGET.
+TARGET_RULES = (
+    "TARGET is a path when it contains a path separator or ends in .toml: a directory "
+    "holding metadata.json is a generated package, used as it is; a file is a model spec. "
+    "A bare word is the bundled model of that name when one exists (a file or directory "
+    "of that name in the current directory does not shadow it), else a path as above. A "
+    "spec is run from OUT/NAME (--gen-dir, default generated/), reused only when its "
+    "metadata.json has the spec's sha256 and this generator's version and its compiled "
+    "library reports the same sha256; otherwise the package is regenerated first."
+)
 
-def import_package(path: str | Path) -> ModuleType:
-    """Import a generated package directory by path (it may live anywhere)."""
+
+def _metadata_bytes(path: Path) -> bytes:
+    try:
+        return (path / "metadata.json").read_bytes()
+    except FileNotFoundError:
+        raise SpecError(str(path), "", "not a generated package (no metadata.json)") from None
+    except OSError as exc:
+        raise SpecError(str(path), "metadata.json", f"unreadable ({exc.strerror})") from None
+
+
+def read_metadata(path: str | Path) -> dict:
+    """``metadata.json`` of a generated package directory (SpecError naming the path)."""
+    path = Path(path)
+    raw = _metadata_bytes(path)
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except ValueError as exc:
+        raise SpecError(str(path), "metadata.json", f"not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise SpecError(str(path), "metadata.json", "not a JSON object")
+    return meta
+
+
+def import_package(path: str | Path, expected_sha256: str | None = None) -> ModuleType:
+    """Import a generated package directory by path (it may live anywhere).
+
+    A package imported before from the same path is returned again only while its
+    ``metadata.json`` on disk is byte for byte the one it was imported with; after a
+    regeneration it is imported anew (the package itself makes sure that it runs the new
+    library, see its ``_load_functions``). With ``expected_sha256``, a package whose
+    metadata names another spec sha256 is refused.
+    """
     path = Path(path).resolve()
     init = path / "__init__.py"
     if not init.is_file() or not (path / "metadata.json").is_file():
         raise SpecError(str(path), "", "not a generated package (no __init__.py/metadata.json)")
+    raw = _metadata_bytes(path)
+    if expected_sha256 is not None:
+        got = read_metadata(path).get("spec_sha256")
+        if got != expected_sha256:
+            raise SpecError(str(path), "metadata.json",
+                            f"generated from the spec with sha256 {str(got)[:12]}..., not "
+                            f"the expected {expected_sha256[:12]}...; regenerate it")
     modname = f"_nhcodegen_pkg_{path.name}_{abs(hash(str(path))) % 10**8}"
-    if modname in sys.modules:
-        return sys.modules[modname]
+    cached = sys.modules.get(modname)
+    if cached is not None and getattr(cached, _METADATA_ATTR, None) == raw:
+        return cached
     spec = importlib.util.spec_from_file_location(modname, init,
                                                   submodule_search_locations=[str(path)])
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
-    spec.loader.exec_module(mod)
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        if cached is not None:
+            sys.modules[modname] = cached
+        else:
+            sys.modules.pop(modname, None)
+        raise
+    setattr(mod, _METADATA_ATTR, raw)
     return mod
 
 
+#: the metadata.json bytes a package module was imported with (see import_package)
+_METADATA_ATTR = "_nhcodegen_metadata_json"
+
+
 def is_package_dir(target: str | Path) -> bool:
+    """A directory holding ``metadata.json``: a generated package."""
     p = Path(target)
     return p.is_dir() and (p / "metadata.json").is_file()
 
 
+def is_path_target(target: str | Path) -> bool:
+    """Whether TARGET is a path by :data:`TARGET_RULES` (else a bare word: a bundled name
+    first). A :class:`~pathlib.Path` is always a path."""
+    if isinstance(target, Path):
+        return True
+    text = str(target)
+    return any(sep and sep in text for sep in (os.sep, os.altsep, "/")) or \
+        text.endswith(".toml")
+
+
+def library_sha256(pkg: str | Path, name: str) -> str | None:
+    """The spec sha256 compiled into ``pkg/NAME_functions.so`` (None without a loadable
+    library). In a process that loaded an earlier library from the same path the dynamic
+    loader may answer for that one: the answer then differs and the caller regenerates."""
+    import casadi as ca
+
+    from .to_casadi import sha256_from_info
+
+    lib = Path(pkg) / f"{name}_functions.so"
+    if not lib.is_file():
+        return None
+    try:
+        info = ca.external(f"{name}_spec_info", str(lib))
+    except RuntimeError:
+        return None
+    return sha256_from_info(info()["sha256"])
+
+
 def ensure_package(target: str | Path, out: str | Path = "generated",
                    progress: Callable[[str], None] | None = None) -> Path:
-    """A package dir for a spec/name, regenerated when missing or stale (hash/version)."""
-    if is_package_dir(target):
-        return Path(target)
+    """The package directory for TARGET by :data:`TARGET_RULES`: an existing package as it
+    is; for a spec its package in OUT/NAME, regenerated unless it is up to date."""
     from .emit import GENERATED_BY, GenerateConfig, generate
-    from .spec import load_model, resolve
+    from .spec import MODELS_DIR, load_model
 
-    spec = load_model(target)
+    spec_file: str | Path
+    if not is_path_target(target) and (MODELS_DIR / f"{target}.toml").is_file():
+        spec_file = MODELS_DIR / f"{target}.toml"
+    else:
+        p = Path(target)
+        if is_package_dir(p):
+            return p
+        if p.is_dir():
+            raise SpecError(str(p), "", "a directory but not a generated package (no "
+                            "metadata.json)")
+        if not p.exists() and is_path_target(target):
+            raise SpecError(str(p), "", "no such spec file or package directory")
+        # a bare word that is no bundled model and no file: load_model names the bundled ones
+        spec_file = p if p.exists() else str(target)
+    spec = load_model(spec_file)
     pkg = Path(out) / spec.name
-    meta_file = pkg / "metadata.json"
-    if meta_file.is_file():
-        meta = json.loads(meta_file.read_text())
-        lib_ok = (pkg / f"{spec.name}_functions.so").is_file()
+    if is_package_dir(pkg):
+        try:
+            meta = read_metadata(pkg)
+        except SpecError:
+            meta = {}
         if (meta.get("spec_sha256") == spec.sha256 and meta.get("generator") == GENERATED_BY
-                and lib_ok):
+                and library_sha256(pkg, spec.name) == spec.sha256):
             return pkg
-    resolve(target)
     return generate(spec, GenerateConfig(out=Path(out)), progress=progress).path
 
 

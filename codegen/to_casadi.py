@@ -295,16 +295,16 @@ def build_casadi(law: ControlLaw, prefix: str) -> CasadiModel:
 
     # one fused controller step for the robot loop: τ and the next θ̂, e_w (explicit Euler)
     dt = ca.SX.sym("dt")
-    measured = ca.vertcat(t, q, v, dt)
-    # 1 when every measured input is finite (|x| < inf is false for NaN and ±inf)
-    finite = ca.SX(1.0)
-    for i in range(measured.numel()):
-        finite = ca.logic_and(finite, ca.fabs(measured[i]) < float("inf"))
+    tau_s = cg["tau"]
+    th_next = th_hat + dt * cg["theta_hat_dot"]
+    ew_next = e_w + dt * cg["e_w_dot"]
     step = _function(
         f"{prefix}_step", [t, q, v, th_hat, e_w, P, dt],
-        [cg["tau"], th_hat + dt * cg["theta_hat_dot"], e_w + dt * cg["e_w_dot"], finite],
+        [tau_s, th_next, ew_next,
+         step_status(ca.vertcat(t, q, v, dt), dt, ca.vertcat(tau_s, th_next, ew_next))],
         ["t", "q", "v", "theta_hat", "e_w", "p", "dt"],
-        ["tau", "theta_hat_next", "e_w_next", "finite"])
+        ["tau", "theta_hat_next", "e_w_next", "status"])
+    fns["spec_info"] = spec_info_function(prefix, spec.sha256, spec.controller.tau_max)
 
     # closed-loop RK4 step; x = [q, v, θ̂, e_w]; w = τ_d3 (held over the step)
     nx = n + m + pt + m
@@ -349,6 +349,45 @@ def build_casadi(law: ControlLaw, prefix: str) -> CasadiModel:
     return CasadiModel(prefix=prefix, functions=fns, sim_step=sim_step,
                        sim_step_sampled=sim_step_sampled, step=step, n=n, m=m, r=r,
                        p_theta=pt, n_phys=nphys, n_params=npar)
+
+
+#: codes of the ``status`` output of the fused ``step`` (also the return codes of the
+#: standalone C ``NAME_controller_step``; 1 there means the evaluation itself failed)
+STEP_OK = 0
+STEP_EVAL_FAILED = 1
+STEP_BAD_INPUT = 2
+STEP_BAD_DT = 3
+STEP_NOT_FINITE = 4
+
+
+def _all_finite(x: ca.SX) -> ca.SX:
+    """1 when every entry of ``x`` is finite (|x| < inf is false for NaN and ±inf)."""
+    ok = ca.SX(1.0)
+    for i in range(x.numel()):
+        ok = ca.logic_and(ok, ca.fabs(x[i]) < float("inf"))
+    return ok
+
+
+def step_status(measured: ca.SX, dt: ca.SX, results: ca.SX) -> ca.SX:
+    """The ``status`` of one controller step: STEP_OK, or why its results must not be used
+    (a measured input not finite, dt <= 0, or a non-finite τ or next state)."""
+    bad_out = ca.if_else(_all_finite(results), STEP_OK, STEP_NOT_FINITE)
+    bad_dt = ca.if_else(dt > 0, bad_out, STEP_BAD_DT)
+    return ca.if_else(_all_finite(measured), bad_dt, STEP_BAD_INPUT)
+
+
+def spec_info_function(prefix: str, sha256: str, tau_max: float) -> ca.Function:
+    """A function without inputs that returns facts of the spec the code was built from:
+    ``sha256`` (the spec's 32 hash bytes, as numbers 0..255) and ``tau_max``. Compiled with
+    the others, it tells a loaded library's provenance apart from ``metadata.json``."""
+    sha = ca.SX(ca.DM(list(bytes.fromhex(sha256)))) if sha256 else ca.SX(0, 1)
+    return ca.Function(f"{prefix}_spec_info", [], [sha, ca.SX(float(tau_max))], [],
+                       ["sha256", "tau_max"])
+
+
+def sha256_from_info(values: object) -> str:
+    """The hex digest back from the ``sha256`` output of ``spec_info``."""
+    return bytes(int(round(float(x))) for x in ca.DM(values).full().ravel()).hex()
 
 
 def _function(name: str, ins: list, outs: list, names_in: list, names_out: list) -> ca.Function:

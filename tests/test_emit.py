@@ -547,4 +547,7 @@ def test_simulate_equals_a_loop_of_sim_steps(pkg):
 def test_generated_init_has_no_generator_imports(pkg_dir):
     src = (pkg_dir / "__init__.py").read_text()
     imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*)", src))
-    assert imports <= {"json", "math", "warnings", "pathlib", "casadi", "numpy"}, imports
+    # the standard library only (os, tempfile: the private copy of a stale library), and
+    # numpy and casadi
+    assert imports <= {"json", "math", "os", "re", "tempfile", "warnings", "pathlib", "casadi",
+                       "numpy"}, imports

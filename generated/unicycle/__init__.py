@@ -10,10 +10,20 @@ Needs only numpy and casadi.
 - ``metadata``: names, chains, parameter vector layout, spec hash, generator version.
 - ``Controller(p=None, theta_hat0=None)``: the controller loop of a real robot.
 - ``simulate(q0, ...)``: the closed loop (fixed-step RK4) in compiled code.
+
+Every runtime parameter vector (``params``, ``Controller``, ``simulate``) must satisfy the
+spec's own rules: k_u, rho, phi positive, c > tau_max, every eigenvalue of Lambda in
+Re > 0, Gamma positive definite, sigma and the ablation scales non-negative. The compiled
+library must report the spec sha256 of ``metadata.json``; otherwise the package loads it
+again under a private name (a library of the same path regenerated in this process) or
+falls back to the serialized functions, and refuses to import when neither matches.
 """
 
 import json as _json
 import math as _math
+import os as _os
+import re as _re
+import tempfile as _tempfile
 import warnings as _warnings
 from pathlib import Path as _Path
 
@@ -39,6 +49,7 @@ _FUNCTION_NAMES = (
     "sim_chunk_sampled",
     "sim_step",
     "sim_step_sampled",
+    "spec_info",
     "step",
     "theta_base",
     "u",
@@ -48,11 +59,50 @@ with open(_HERE / "metadata.json", encoding="utf-8") as _fh:
     metadata = _json.load(_fh)
 
 
+def _built_from(fns):
+    """The spec sha256 that a set of functions was generated from (their ``spec_info``)."""
+    raw = _np.asarray(fns["spec_info"]()["sha256"], dtype=float).reshape(-1)
+    return bytes(int(x) for x in raw).hex()
+
+
+def _load_library(path):
+    importer = _ca.Importer(str(path), "dll")
+    return {k: _ca.external(f"{_NAME}_{k}", importer) for k in _FUNCTION_NAMES}
+
+
+def _load_private_copy(lib):
+    """``lib`` loaded from a copy under a unique file name, then unlinked: the dynamic
+    loader hands back a library it already loaded from the same path (a package
+    regenerated in this process) instead of reading the new file."""
+    for where in (_HERE, None):  # next to the package; the temp dir if that is read-only
+        try:
+            fd, tmp = _tempfile.mkstemp(prefix=f".{_NAME}_functions-", suffix=".so", dir=where)
+        except OSError:
+            continue
+        try:
+            with _os.fdopen(fd, "wb") as dst, open(lib, "rb") as src:
+                dst.write(src.read())
+            return _load_library(tmp)
+        finally:
+            _os.unlink(tmp)
+    raise RuntimeError("no writable directory for a private copy")
+
+
 def _load_functions():
+    sha = metadata["spec_sha256"]
     lib = _HERE / f"{_NAME}_functions.so"
     if lib.is_file():
         try:
-            return {k: _ca.external(f"{_NAME}_{k}", str(lib)) for k in _FUNCTION_NAMES}, True
+            fns = _load_library(lib)
+            got = _built_from(fns)
+            if got != sha:  # an earlier library of this path, still loaded in this process?
+                fns = _load_private_copy(lib)
+                got = _built_from(fns)
+            if got == sha:
+                return fns, True
+            _warnings.warn(f"{_NAME}: {lib.name} was built from another spec (sha256 "
+                           f"{got[:12]}..., metadata.json: {sha[:12]}...); using the "
+                           "serialized CasADi functions", stacklevel=2)
         except RuntimeError as exc:  # e.g. a library built for another machine
             _warnings.warn(f"{_NAME}: cannot load {lib.name} ({exc}); using the serialized "
                            "CasADi functions", stacklevel=2)
@@ -60,8 +110,14 @@ def _load_functions():
         _warnings.warn(f"{_NAME}: no compiled library {lib.name}; using the serialized "
                        "CasADi functions (slower). Regenerate with a C compiler to compile.",
                        stacklevel=2)
-    return {k: _ca.Function.load(str(_HERE / "casadi" / f"{k}.casadi"))
-            for k in _FUNCTION_NAMES}, False
+    fns = {k: _ca.Function.load(str(_HERE / "casadi" / f"{k}.casadi"))
+           for k in _FUNCTION_NAMES}
+    got = _built_from(fns)
+    if got != sha:
+        raise ImportError(f"{_NAME}: {_HERE} is inconsistent: its functions were built from "
+                          f"spec sha256 {got[:12]}..., metadata.json says {sha[:12]}...; "
+                          "regenerate the package")
+    return fns, False
 
 
 functions, compiled = _load_functions()
@@ -76,14 +132,79 @@ P_NAMES = tuple(metadata["p_names"])
 P_DEFAULT = _np.array(metadata["p_default"], dtype=float)
 THETA_HAT0 = _np.array(metadata["theta_hat0"], dtype=float)
 THETA_TRUE = _np.array(metadata["theta_true"], dtype=float)
+#: the spec's known bound of |tau_d3| (c must exceed it), compiled into ``spec_info``
+TAU_MAX = float(functions["spec_info"]()["tau_max"])
+#: ``simulate`` refuses runs whose trajectory arrays would take more bytes (``max_bytes=``)
+MAX_BYTES = 2 * 1024 ** 3
+
+#: codes of the compiled step's ``status`` (the C ``unicycle_controller_step`` returns the
+#: same; 1 there is a failed evaluation)
+STEP_OK, STEP_BAD_INPUT, STEP_BAD_DT, STEP_NOT_FINITE = 0, 2, 3, 4
 
 
 class SimulationError(RuntimeError):
     """The closed loop diverged: NaN, inf or blow-up."""
 
 
+# the gains in p by role (the known constants come first; their names never look like gains)
+_GAINS = {nm: i for i, nm in enumerate(P_NAMES) if i >= len(metadata["known"])}
+
+
+def _gains_like(pattern):
+    return tuple((nm, i) for nm, i in _GAINS.items() if _re.fullmatch(pattern, nm))
+
+
+_POSITIVE = _gains_like(r"k_u\d+|rho_\d+_\d+")
+_NONNEG = _gains_like(r"sigma|sliding_scale|adapt_scale")
+_NONZERO = _gains_like(r"heat_(a|b|beta)\d+")
+_BETA = tuple(i for _, i in _gains_like(r"heat_beta\d+"))
+_LAMBDA = [[_GAINS[f"Lambda_{i + 1}_{j + 1}"] for j in range(N_V)] for i in range(N_V)]
+if "Gamma_1" in _GAINS or N_THETA == 0:
+    _GAMMA = [[_GAINS[f"Gamma_{i + 1}"] if i == j else None for j in range(N_THETA)]
+              for i in range(N_THETA)]
+else:
+    _GAMMA = [[_GAINS[f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}"] for j in range(N_THETA)]
+              for i in range(N_THETA)]
+
+
+def _check_gains(p):
+    """The spec parser's rules on the controller gains, with its messages."""
+    def fail(key, problem):
+        return ValueError(f"{_NAME}: parameter {key}: {problem}")
+
+    for nm, i in _POSITIVE:
+        if p[i] <= 0:
+            raise fail(nm, f"must be positive, got {p[i]}")
+    c = p[_GAINS["c"]]
+    if c <= 0:
+        raise fail("c", f"must be positive, got {c}")
+    if c <= TAU_MAX:
+        raise fail("c", f"c = {c} must exceed tau_max = {TAU_MAX} (c = tau_max + eps)")
+    eig = _np.linalg.eigvals(p[_LAMBDA])
+    if not _np.all(eig.real > 0):
+        raise fail("Lambda", "needs all eigenvalues in the right half plane, got "
+                   + ", ".join(f"{e:.3g}" for e in eig))
+    if N_THETA:
+        G = _np.array([[0.0 if k is None else p[k] for k in row] for row in _GAMMA])
+        if _np.any(_np.linalg.eigvalsh(G) <= 0):
+            raise fail("Gamma", "must be symmetric positive definite")
+    for _, i in _NONZERO:
+        if p[i] == 0:
+            raise fail("heat", "a_j, b_j and beta_j must be non-zero (Remark 3.1)")
+    if len(set(p[list(_BETA)].tolist())) != len(_BETA):
+        raise fail("heat.beta", "beta_j must be distinct (Remark 3.1)")
+    if p[_GAINS["phi"]] <= 0:
+        raise fail("phi", f"must be positive, got {p[_GAINS['phi']]}")
+    for nm, i in _NONNEG:
+        if p[i] < 0:
+            raise fail(nm, f"must be non-negative, got {p[i]}")
+
+
 def params(p=None, **overrides):
-    """The runtime parameter vector p: defaults, then a dict/array ``p``, then keywords."""
+    """The runtime parameter vector p: defaults, then a dict/array ``p``, then keywords.
+
+    Checked like the spec (see the module docstring): a ValueError names the parameter.
+    """
     out = P_DEFAULT.copy()
     if p is not None:
         if isinstance(p, dict):
@@ -96,9 +217,13 @@ def params(p=None, **overrides):
     for key, val in overrides.items():
         if key not in P_NAMES:
             raise ValueError(f"{_NAME}: unknown parameter {key!r}; known: {', '.join(P_NAMES)}")
+        if isinstance(val, (str, bytes, bool)):
+            raise ValueError(f"{_NAME}: parameter {key}: expected a number, got "
+                             f"{type(val).__name__}")
         out[P_NAMES.index(key)] = float(val)
     if not _np.all(_np.isfinite(out)):
         raise ValueError(f"{_NAME}: parameters must be finite")
+    _check_gains(out)
     return out
 
 
@@ -111,6 +236,11 @@ def _vec(x, size, what):
     return arr
 
 
+_ARRAY = _np.ndarray
+_TEXT_TYPES = (str, bytes, bytearray)
+_TEXT = frozenset((*_TEXT_TYPES, _np.str_, _np.bytes_))  # exact types: a cheap test per step
+
+
 class Controller:
     """The adaptive robust law (31), (33) as a sampled controller loop.
 
@@ -118,39 +248,67 @@ class Controller:
     one explicit Euler step of length dt. It runs the fused compiled function ``step``
     through the CasADi buffer interface with every argument bound once; the controller
     states live in two buffer sets that swap roles each step, so nothing is copied or
-    allocated per call besides the returned τ.
+    allocated per call besides the returned τ. A step whose τ or next state is not finite
+    (or whose input is not) raises ValueError and leaves θ̂ and e_w as they were.
+
+    ``p`` and ``theta_hat0`` may be assigned: ``p`` is checked like ``params()`` (a dict
+    starts from the defaults) and copied into the bound buffer, so it holds from the next
+    step on; ``theta_hat0`` is checked and used by the next ``reset()``.
     """
 
+    __slots__ = ("_p", "_theta_hat0", "_t", "_q", "_v", "_dt", "_tau", "_status", "_th",
+                 "_ew", "_evals", "_qm", "_vm", "_tm", "_dtm", "_stm", "_cur", "_run",
+                 "_run_next")
+
     def __init__(self, p=None, theta_hat0=None):
-        self.p = params(p)
-        self.theta_hat0 = THETA_HAT0.copy() if theta_hat0 is None else _vec(
-            theta_hat0, N_THETA, "theta_hat0")
+        self._p = params(p)
+        self.theta_hat0 = theta_hat0
         self._t = _np.zeros(1)
         self._q = _np.zeros(N_Q)
         self._v = _np.zeros(N_V)
         self._dt = _np.zeros(1)
         self._tau = _np.zeros(N_TAU)
-        self._ok = _np.zeros(1)
+        self._status = _np.zeros(1)
         self._th = [_np.zeros(N_THETA), _np.zeros(N_THETA)]
         self._ew = [_np.zeros(N_V), _np.zeros(N_V)]
         self._evals = []
         for k in (0, 1):
             buf, ev = functions["step"].buffer()
-            args = (self._t, self._q, self._v, self._th[k], self._ew[k], self.p, self._dt)
+            args = (self._t, self._q, self._v, self._th[k], self._ew[k], self._p, self._dt)
             for i, a in enumerate(args):
                 buf.set_arg(i, memoryview(a))
-            for i, a in enumerate((self._tau, self._th[1 - k], self._ew[1 - k], self._ok)):
+            for i, a in enumerate((self._tau, self._th[1 - k], self._ew[1 - k], self._status)):
                 buf.set_res(i, memoryview(a))
             self._evals.append((buf, ev))
-        # scalar slots through memoryviews: cheaper per call than numpy item assignment
-        self._tm, self._dtm, self._okm = (memoryview(a) for a in (self._t, self._dt, self._ok))
+        # q, v, t, dt, status through memoryviews: cheaper per call than numpy assignment
+        self._qm, self._vm, self._tm, self._dtm, self._stm = (
+            memoryview(a) for a in (self._q, self._v, self._t, self._dt, self._status))
         self.reset()
+
+    @property
+    def p(self):
+        """The runtime parameters (a copy); assign to change them (checked, in place)."""
+        return self._p.copy()
+
+    @p.setter
+    def p(self, value):
+        self._p[:] = params(value)  # the compiled step reads this very buffer
+
+    @property
+    def theta_hat0(self):
+        """θ̂(0) of ``reset()`` (a copy); assign to change it (checked)."""
+        return self._theta_hat0.copy()
+
+    @theta_hat0.setter
+    def theta_hat0(self, value):
+        self._theta_hat0 = (THETA_HAT0.copy() if value is None
+                            else _vec(value, N_THETA, "theta_hat0"))
 
     def reset(self):
         """Back to θ̂(0) and e_w(0) = 0."""
         self._cur = 0
         self._run, self._run_next = self._evals[0][1], self._evals[1][1]
-        self._th[0][:] = self.theta_hat0
+        self._th[0][:] = self._theta_hat0
         self._ew[0][:] = 0.0
 
     @property
@@ -162,9 +320,31 @@ class Controller:
         return self._ew[self._cur].copy()
 
     def step(self, t, q, v, dt):
-        """τ for the measured state; advances θ̂ and e_w by dt."""
+        """τ for the measured state; advances θ̂ and e_w by dt (> 0)."""
         try:
-            if len(q) != N_Q or len(v) != N_V:
+            if type(q) is _ARRAY and type(v) is _ARRAY:
+                self._qm[:] = q  # float64 vectors of the right size: the buffer protocol
+                self._vm[:] = v
+            elif type(q) in _TEXT or type(v) in _TEXT or len(q) != N_Q or len(v) != N_V:
+                raise ValueError  # a string would be read digit by digit
+            else:
+                self._q[:] = q
+                self._v[:] = v
+            self._tm[0] = t
+            self._dtm[0] = dt
+        except (TypeError, ValueError):  # another dtype or shape, or a refusal
+            self._convert(t, q, v, dt)
+        self._run()
+        if self._stm[0]:  # not STEP_OK: the swap below does not happen, the state is kept
+            raise ValueError(self._refusal(t, dt))
+        self._cur = 1 - self._cur
+        self._run, self._run_next = self._run_next, self._run
+        return self._tau.copy()
+
+    def _convert(self, t, q, v, dt):
+        try:
+            if (isinstance(q, _TEXT_TYPES) or isinstance(v, _TEXT_TYPES) or len(q) != N_Q
+                    or len(v) != N_V):
                 raise ValueError
             self._q[:] = q
             self._v[:] = v
@@ -173,13 +353,16 @@ class Controller:
         except (TypeError, ValueError):
             raise ValueError(f"{_NAME}: step needs numbers t and dt, q with {N_Q} and v with "
                              f"{N_V} numbers, got t={t!r}, q={q!r}, v={v!r}, dt={dt!r}") from None
-        self._run()
-        if self._okm[0] != 1.0:
-            raise ValueError(f"{_NAME}: step got a non-finite input: t={t}, "
-                             f"q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}")
-        self._cur = 1 - self._cur
-        self._run, self._run_next = self._run_next, self._run
-        return self._tau.copy()
+
+    def _refusal(self, t, dt):
+        status = self._stm[0]
+        where = f"t={t}, q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}"
+        if status == STEP_BAD_INPUT:
+            return f"{_NAME}: step got a non-finite input: {where}"
+        if status == STEP_BAD_DT:
+            return f"{_NAME}: step needs dt > 0, got dt={dt!r}"
+        return (f"{_NAME}: step gave a non-finite tau or next state at {where} "
+                f"(tau = {self._tau.tolist()}); theta_hat and e_w were kept")
 
 
 class SimResult(dict):
@@ -232,20 +415,58 @@ def disturbance_signal(N, dt, seed=None, disturbance="paper", t0=0.0):
     return arr
 
 
+def _steps(T, dt, max_bytes):
+    """The number of steps N for (T, dt), checked against the memory budget."""
+    if not (dt > 0 and T > 0 and _math.isfinite(T) and _math.isfinite(dt)):
+        raise ValueError(f"{_NAME}: T and dt must be positive and finite")
+    if dt > T:
+        raise ValueError(f"{_NAME}: dt = {dt:g} is longer than T = {T:g}: no step to simulate")
+    try:
+        max_bytes = float(max_bytes)
+    except (TypeError, ValueError):
+        max_bytes = _math.nan
+    if not max_bytes > 0:
+        raise ValueError(f"{_NAME}: max_bytes must be a positive number of bytes")
+    K = metadata["chunk"]
+    ratio = T / dt
+    N = round(ratio) if _math.isfinite(ratio) else None
+    if N is not None:
+        padded = -(-N // K) * K
+        # X, Y, t (padded), the padded and the drawn disturbance, the hold indices
+        nbytes = 8 * ((padded + 1) * (2 * N_Q + 3 * N_V + N_THETA + N_TAU + 2)
+                      + padded * N_V + N * (N_V + 1))
+    if N is None or nbytes > max_bytes:
+        need = "more steps than a float holds (T / dt overflows)" if N is None else (
+            f"{N} steps, about {nbytes / 2 ** 30:.4g} GiB of trajectory arrays")
+        raise ValueError(f"{_NAME}: simulate(T={T:g}, dt={dt:g}) needs {need}, above "
+                         f"max_bytes = {max_bytes:.0f} ({max_bytes / 2 ** 30:.4g} GiB): shorten "
+                         "T, lengthen dt or raise max_bytes")
+    return N
+
+
 def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper", seed=None,
-             p=None, sampled=False, theta_hat0=None, Z0=None):
+             p=None, sampled=False, theta_hat0=None, Z0=None, max_bytes=None):
     """Closed loop with fixed-step RK4, in compiled chunks (metadata['chunk'] steps).
 
     τ_d3 = ``disturbance``: ``"paper"`` (uniform in [-a, a] per component, held, seeded),
     None, an (N, m) array of per-step values, or a callable of t. ``sampled=True`` holds τ
     over each step like a digital controller. Defaults come from the spec's simulation case.
+    The run takes N = round(T / dt) steps: dt > T is refused, and a T that is not a
+    multiple of dt is rounded to N·dt with a warning naming the T simulated. A run whose
+    arrays would exceed ``max_bytes`` (default ``MAX_BYTES``, 2 GiB) is refused before
+    anything is allocated.
     """
     sim = metadata["simulation"]
-    T = float(sim["T"] if T is None else T)
-    dt = float(sim["dt"] if dt is None else dt)
+    try:
+        T = float(sim["T"] if T is None else T)
+        dt = float(sim["dt"] if dt is None else dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"{_NAME}: T and dt must be numbers, got T={T!r}, dt={dt!r}") from None
     seed = int(sim["seed"] if seed is None else seed)
-    if not (dt > 0 and T > 0 and _math.isfinite(T) and _math.isfinite(dt)):
-        raise ValueError(f"{_NAME}: T and dt must be positive and finite")
+    N = _steps(T, dt, MAX_BYTES if max_bytes is None else max_bytes)
+    if abs(N * dt - T) > 1e-9 * T:
+        _warnings.warn(f"{_NAME}: T = {T:g} is not a multiple of dt = {dt:g}: simulating "
+                       f"T = {N * dt:.12g} ({N} steps)", stacklevel=2)
     pv = params(p)
     if q0 is None:
         if Z0 is None and sim["Z0"] is not None:
@@ -255,7 +476,6 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
     v0 = _np.zeros(N_V) if v0 is None else _vec(v0, N_V, "v0")
     th = THETA_TRUE if theta is None else _vec(theta, N_PHYS, "theta")
     th0 = THETA_HAT0 if theta_hat0 is None else _vec(theta_hat0, N_THETA, "theta_hat0")
-    N = int(round(T / dt))
     K = metadata["chunk"]
     W = disturbance_signal(N, dt, seed, disturbance)
     nchunks = -(-N // K)

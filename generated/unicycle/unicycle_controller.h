@@ -25,9 +25,16 @@ typedef struct {
 /* Default gains and known constants, initial estimates, e_w = 0. */
 void unicycle_controller_init(unicycle_controller_t* c);
 
-/* tau = law(t, q, v); then theta_hat and e_w advance by one Euler step of dt.
- * Returns 0 on success, 1 if the evaluation failed, 2 if t, q, v or dt is not finite
- * (then tau is not to be used and theta_hat, e_w are unchanged). */
+/* Return codes of unicycle_controller_step. On any code but OK, tau is not to be used
+ * and theta_hat, e_w are unchanged (the next step starts from the same state). */
+#define UNICYCLE_STEP_OK 0          /* tau and the new states are finite */
+#define UNICYCLE_STEP_EVAL_FAILED 1 /* the evaluation itself failed */
+#define UNICYCLE_STEP_BAD_INPUT 2   /* t, q, v or dt is NaN or inf */
+#define UNICYCLE_STEP_BAD_DT 3      /* dt <= 0 */
+#define UNICYCLE_STEP_NOT_FINITE 4  /* tau or the next theta_hat, e_w is NaN or inf */
+
+/* tau = law(t, q, v); then theta_hat and e_w advance by one Euler step of dt > 0.
+ * Returns one of the codes above. */
 int unicycle_controller_step(unicycle_controller_t* c, double t, const double* q,
                                const double* v, double dt, double* tau);
 

@@ -28,6 +28,7 @@
 #define casadi_f12 CASADI_PREFIX(f12)
 #define casadi_f13 CASADI_PREFIX(f13)
 #define casadi_f14 CASADI_PREFIX(f14)
+#define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -43,6 +44,7 @@
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -95,6 +97,7 @@ static const casadi_int casadi_s4[3] = {1, 1, 1};
 static const casadi_int casadi_s5[13] = 
   {3, 3, 0, 2, 4, 7, 1, 2,
   1, 2, 0, 1, 2};
+static const casadi_int casadi_s6[3] = {32, 1, 1};
 
 /* unicycle_B3:(q[3],p[16])->(B3[2x2]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -764,12 +767,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=5.0000000000000000e-01;
   a01=arg[2]? arg[2][1] : 0;
-  a02=arg[6]? arg[6][6] : 0;
-  a03=arg[4]? arg[4][0] : 0;
+  a02=arg[4]? arg[4][0] : 0;
+  a03=arg[6]? arg[6][6] : 0;
   a02=(a02*a03);
   a02=(a01+a02);
-  a03=arg[6]? arg[6][7] : 0;
-  a04=arg[4]? arg[4][1] : 0;
+  a03=arg[4]? arg[4][1] : 0;
+  a04=arg[6]? arg[6][7] : 0;
   a03=(a03*a04);
   a02=(a02+a03);
   a03=arg[1]? arg[1][2] : 0;
@@ -819,14 +822,14 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=arg[6]? arg[6][3] : 0;
   a13=(a13*a01);
   a05=(a05+a13);
-  a13=arg[6]? arg[6][4] : 0;
-  a01=(a11*a13);
   a15=(a15-a04);
-  a01=(a01*a15);
-  a05=(a05+a01);
+  a15=(a11*a15);
+  a04=arg[6]? arg[6][4] : 0;
+  a15=(a15*a04);
+  a05=(a05+a15);
   a11=(a17*a11);
-  a01=(a05*a11);
-  a18=(a18+a01);
+  a15=(a05*a11);
+  a18=(a18+a15);
   a18=(a18*a02);
   a02=(a02*a11);
   a11=(a05*a17);
@@ -834,10 +837,10 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02*a05);
   a18=(a18+a02);
   a18=(a00*a18);
-  a12=(a13*a12);
+  a12=(a12*a04);
   a14=(a14+a12);
   a14=(a00*a14);
-  a14=(a14/a13);
+  a14=(a14/a04);
   a18=(a18+a14);
   a14=arg[3]? arg[3][0] : 0;
   a14=(a14-a17);
@@ -1223,7 +1226,7 @@ CASADI_SYMBOL_EXPORT int unicycle_Z_jacobian_work_bytes(casadi_int *sz_arg, casa
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27;
+  casadi_real a24, a25, a26;
   a00=5.0000000000000000e-01;
   a01=arg[5]? arg[5][0] : 0;
   a00=(a00*a01);
@@ -1257,9 +1260,9 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a07-a14);
   a07=(a12*a07);
   a15=(a13*a04);
-  a10=(a10*a08);
   a16=casadi_sq(a11);
   a10=(a10*a16);
+  a10=(a10*a08);
   a10=(a10*a09);
   a17=casadi_sq(a04);
   a16=(a16+a17);
@@ -1267,7 +1270,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=arg[5]? arg[5][2] : 0;
   a05=(a05*a18);
   a19=(a17-a05);
-  a20=(a08*a19);
+  a20=(a19*a08);
   a10=(a10-a20);
   a15=(a15*a10);
   a07=(a07+a15);
@@ -1275,34 +1278,35 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a15=(a15*a18);
   a15=(a15*a08);
   a07=(a07+a15);
-  a15=(a11*a08);
-  a10=(a15*a16);
+  a15=(a11*a16);
+  a15=(a15*a08);
   a06=cos(a06);
-  a10=(a10*a06);
-  a07=(a07-a10);
+  a15=(a15*a06);
+  a07=(a07-a15);
   a16=(a16*a06);
-  a06=arg[5]? arg[5][6] : 0;
-  a10=(a13+a05);
-  a10=(a10-a17);
-  a20=(a06*a10);
-  a16=(a16-a20);
-  a20=arg[5]? arg[5][7] : 0;
-  a14=(a04*a14);
-  a21=(a12+a14);
-  a22=arg[5]? arg[5][8] : 0;
-  a23=arg[4]? arg[4][0] : 0;
-  a22=(a22*a23);
-  a24=(a21-a22);
-  a25=arg[5]? arg[5][9] : 0;
-  a26=arg[4]? arg[4][1] : 0;
-  a25=(a25*a26);
-  a24=(a24-a25);
-  a15=(a15*a19);
-  a24=(a24+a15);
-  a27=(a20*a24);
-  a16=(a16-a27);
   a18=(a13*a18);
   a16=(a16-a18);
+  a18=(a13+a05);
+  a18=(a18-a17);
+  a06=arg[5]? arg[5][6] : 0;
+  a15=(a18*a06);
+  a16=(a16-a15);
+  a14=(a04*a14);
+  a15=(a12+a14);
+  a10=arg[4]? arg[4][0] : 0;
+  a20=arg[5]? arg[5][8] : 0;
+  a20=(a10*a20);
+  a21=(a15-a20);
+  a22=arg[4]? arg[4][1] : 0;
+  a23=arg[5]? arg[5][9] : 0;
+  a23=(a22*a23);
+  a21=(a21-a23);
+  a24=(a11*a19);
+  a24=(a24*a08);
+  a21=(a21+a24);
+  a25=arg[5]? arg[5][7] : 0;
+  a26=(a21*a25);
+  a16=(a16-a26);
   a12=(2.*a12);
   a12=(a12*a04);
   a12=(a12*a09);
@@ -1314,32 +1318,32 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a16=(a16+a12);
   a12=(a16*a11);
   a07=(a07+a12);
-  a06=(a06*a23);
-  a23=(a17-a06);
-  a20=(a20*a26);
-  a23=(a23-a20);
-  a23=(a23-a05);
-  a23=(a13*a23);
-  a23=(a23*a04);
-  a07=(a07+a23);
-  a23=(a11*a07);
-  a26=arg[3]? arg[3][0] : 0;
-  a12=(a23*a26);
+  a10=(a10*a06);
+  a06=(a17-a10);
+  a22=(a22*a25);
+  a06=(a06-a22);
+  a06=(a06-a05);
+  a06=(a13*a06);
+  a06=(a06*a04);
+  a07=(a07+a06);
+  a06=(a11*a07);
+  a25=arg[3]? arg[3][0] : 0;
+  a12=(a06*a25);
   a09=arg[3]? arg[3][1] : 0;
   a09=(a16*a09);
   a12=(a12+a09);
-  a09=arg[5]? arg[5][14] : 0;
-  a18=arg[5]? arg[5][5] : 0;
   a04=casadi_fabs(a04);
   a04=(a04/a08);
-  a18=(a18+a04);
-  a09=(a09*a18);
-  a13=(a13+a06);
-  a13=(a13+a20);
+  a08=arg[5]? arg[5][5] : 0;
+  a04=(a04+a08);
+  a08=arg[5]? arg[5][14] : 0;
+  a04=(a04*a08);
+  a13=(a13+a10);
+  a13=(a13+a22);
   a13=(a13+a05);
   a13=(a13-a17);
   a17=casadi_sign(a13);
-  a17=(a09*a17);
+  a17=(a04*a17);
   a12=(a12-a17);
   a03=(a03*a12);
   a17=-5.0000000000000000e-01;
@@ -1347,12 +1351,12 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a11-a02);
   a01=(a17*a01);
   a01=(a01/a02);
-  a26=(a07*a26);
-  a21=(a21+a15);
-  a05=casadi_sign(a21);
-  a09=(a09*a05);
-  a26=(a26-a09);
-  a01=(a01*a26);
+  a25=(a07*a25);
+  a15=(a15+a24);
+  a05=casadi_sign(a15);
+  a04=(a04*a05);
+  a25=(a25-a04);
+  a01=(a01*a25);
   a03=(a03+a01);
   if (res[0]!=0) res[0][0]=a03;
   a17=(a17/a02);
@@ -1360,33 +1364,33 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a11=(a11+a02);
   a00=(a00*a11);
   a00=(a00/a02);
-  a00=(a00*a26);
+  a00=(a00*a25);
   a17=(a17+a00);
   if (res[0]!=0) res[0][1]=a17;
   if (res[1]!=0) res[1][0]=a13;
-  if (res[1]!=0) res[1][1]=a21;
+  if (res[1]!=0) res[1][1]=a15;
   if (res[2]!=0) res[2][0]=a19;
-  a22=(a22+a25);
-  a22=(a22-a14);
-  a22=(a22-a15);
-  if (res[2]!=0) res[2][1]=a22;
-  a23=(a23*a13);
-  a07=(a07*a21);
-  a23=(a23+a07);
+  a20=(a20+a23);
+  a20=(a20-a14);
+  a20=(a20-a24);
+  if (res[2]!=0) res[2][1]=a20;
+  a06=(a06*a13);
+  a07=(a07*a15);
+  a06=(a06+a07);
   a07=arg[5]? arg[5][15] : 0;
-  a23=(a23*a07);
-  a21=arg[5]? arg[5][10] : 0;
-  a23=(a23/a21);
-  a23=(-a23);
-  if (res[3]!=0) res[3][0]=a23;
+  a06=(a06*a07);
+  a15=arg[5]? arg[5][10] : 0;
+  a06=(a06/a15);
+  a06=(-a06);
+  if (res[3]!=0) res[3][0]=a06;
   a16=(a16*a13);
   a16=(a16*a07);
   a07=arg[5]? arg[5][11] : 0;
   a16=(a16/a07);
   a16=(-a16);
   if (res[3]!=0) res[3][1]=a16;
-  if (res[4]!=0) res[4][0]=a10;
-  if (res[4]!=0) res[4][1]=a24;
+  if (res[4]!=0) res[4][0]=a18;
+  if (res[4]!=0) res[4][1]=a21;
   return 0;
 }
 
@@ -1602,11 +1606,151 @@ CASADI_SYMBOL_EXPORT int unicycle_plant_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* unicycle_step:(t,q[3],v[2],theta_hat[2],e_w[2],p[16],dt)->(tau[2],theta_hat_next[2],e_w_next[2],finite) */
+/* unicycle_spec_info:()->(sha256[32],tau_max) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2;
+  a0=187.;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=84.;
+  if (res[0]!=0) res[0][1]=a0;
+  a1=128.;
+  if (res[0]!=0) res[0][2]=a1;
+  a1=112.;
+  if (res[0]!=0) res[0][3]=a1;
+  a1=132.;
+  if (res[0]!=0) res[0][4]=a1;
+  a1=192.;
+  if (res[0]!=0) res[0][5]=a1;
+  a1=232.;
+  if (res[0]!=0) res[0][6]=a1;
+  a2=202.;
+  if (res[0]!=0) res[0][7]=a2;
+  a2=233.;
+  if (res[0]!=0) res[0][8]=a2;
+  if (res[0]!=0) res[0][9]=a1;
+  a1=206.;
+  if (res[0]!=0) res[0][10]=a1;
+  a1=174.;
+  if (res[0]!=0) res[0][11]=a1;
+  a1=229.;
+  if (res[0]!=0) res[0][12]=a1;
+  a2=139.;
+  if (res[0]!=0) res[0][13]=a2;
+  a2=42.;
+  if (res[0]!=0) res[0][14]=a2;
+  a2=44.;
+  if (res[0]!=0) res[0][15]=a2;
+  a2=86.;
+  if (res[0]!=0) res[0][16]=a2;
+  a2=122.;
+  if (res[0]!=0) res[0][17]=a2;
+  a2=109.;
+  if (res[0]!=0) res[0][18]=a2;
+  a2=197.;
+  if (res[0]!=0) res[0][19]=a2;
+  a2=91.;
+  if (res[0]!=0) res[0][20]=a2;
+  a2=115.;
+  if (res[0]!=0) res[0][21]=a2;
+  a2=88.;
+  if (res[0]!=0) res[0][22]=a2;
+  if (res[0]!=0) res[0][23]=a1;
+  a1=236.;
+  if (res[0]!=0) res[0][24]=a1;
+  a1=150.;
+  if (res[0]!=0) res[0][25]=a1;
+  a1=251.;
+  if (res[0]!=0) res[0][26]=a1;
+  if (res[0]!=0) res[0][27]=a0;
+  a0=18.;
+  if (res[0]!=0) res[0][28]=a0;
+  a0=80.;
+  if (res[0]!=0) res[0][29]=a0;
+  a0=227.;
+  if (res[0]!=0) res[0][30]=a0;
+  a0=15.;
+  if (res[0]!=0) res[0][31]=a0;
+  a0=1.4999999999999999e-01;
+  if (res[1]!=0) res[1][0]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_spec_info(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f12(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_spec_info_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_spec_info_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_spec_info_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_spec_info_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_spec_info_n_in(void) { return 0;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_spec_info_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_spec_info_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_spec_info_name_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_spec_info_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "sha256";
+    case 1: return "tau_max";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_spec_info_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 0;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_spec_info_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 0*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_step:(t,q[3],v[2],theta_hat[2],e_w[2],p[16],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30;
+  casadi_real a24, a25, a26, a27, a28, a29;
   a00=5.0000000000000000e-01;
   a01=arg[5]? arg[5][0] : 0;
   a00=(a00*a01);
@@ -1640,9 +1784,9 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a14=(a14-a17);
   a14=(a10*a14);
   a18=(a13*a09);
-  a07=(a07*a06);
   a19=casadi_sq(a11);
   a07=(a07*a19);
+  a07=(a07*a06);
   a07=(a07*a16);
   a20=casadi_sq(a09);
   a19=(a19+a20);
@@ -1650,7 +1794,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a21=arg[5]? arg[5][2] : 0;
   a22=(a05*a21);
   a23=(a20-a22);
-  a24=(a06*a23);
+  a24=(a23*a06);
   a07=(a07-a24);
   a18=(a18*a07);
   a14=(a14+a18);
@@ -1658,34 +1802,35 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=(a18*a21);
   a18=(a18*a06);
   a14=(a14+a18);
-  a18=(a11*a06);
-  a07=(a18*a19);
-  a24=cos(a15);
-  a07=(a07*a24);
-  a14=(a14-a07);
-  a19=(a19*a24);
-  a24=arg[5]? arg[5][6] : 0;
-  a07=(a13+a22);
-  a07=(a07-a20);
-  a25=(a24*a07);
-  a19=(a19-a25);
-  a25=arg[5]? arg[5][7] : 0;
-  a17=(a09*a17);
-  a17=(a10+a17);
-  a26=arg[5]? arg[5][8] : 0;
-  a27=arg[4]? arg[4][0] : 0;
-  a26=(a26*a27);
-  a26=(a17-a26);
-  a28=arg[5]? arg[5][9] : 0;
-  a29=arg[4]? arg[4][1] : 0;
-  a28=(a28*a29);
-  a26=(a26-a28);
-  a18=(a18*a23);
-  a26=(a26+a18);
-  a23=(a25*a26);
-  a19=(a19-a23);
+  a18=(a11*a19);
+  a18=(a18*a06);
+  a07=cos(a15);
+  a18=(a18*a07);
+  a14=(a14-a18);
+  a19=(a19*a07);
   a21=(a13*a21);
   a19=(a19-a21);
+  a21=(a13+a22);
+  a21=(a21-a20);
+  a07=arg[5]? arg[5][6] : 0;
+  a18=(a21*a07);
+  a19=(a19-a18);
+  a17=(a09*a17);
+  a17=(a10+a17);
+  a18=arg[4]? arg[4][0] : 0;
+  a24=arg[5]? arg[5][8] : 0;
+  a24=(a18*a24);
+  a24=(a17-a24);
+  a25=arg[4]? arg[4][1] : 0;
+  a26=arg[5]? arg[5][9] : 0;
+  a26=(a25*a26);
+  a24=(a24-a26);
+  a23=(a11*a23);
+  a23=(a23*a06);
+  a24=(a24+a23);
+  a26=arg[5]? arg[5][7] : 0;
+  a27=(a24*a26);
+  a19=(a19-a27);
   a10=(2.*a10);
   a10=(a10*a09);
   a10=(a10*a16);
@@ -1697,108 +1842,141 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a19=(a19+a10);
   a10=(a19*a11);
   a14=(a14+a10);
-  a24=(a24*a27);
-  a10=(a20-a24);
-  a25=(a25*a29);
-  a10=(a10-a25);
+  a07=(a18*a07);
+  a10=(a20-a07);
+  a26=(a25*a26);
+  a10=(a10-a26);
   a10=(a10-a22);
   a10=(a13*a10);
   a10=(a10*a09);
   a14=(a14+a10);
   a10=(a11*a14);
   a16=arg[3]? arg[3][0] : 0;
-  a21=(a10*a16);
-  a23=arg[3]? arg[3][1] : 0;
-  a28=(a19*a23);
-  a21=(a21+a28);
-  a28=arg[5]? arg[5][14] : 0;
-  a30=arg[5]? arg[5][5] : 0;
+  a27=(a10*a16);
+  a28=arg[3]? arg[3][1] : 0;
+  a29=(a19*a28);
+  a27=(a27+a29);
   a09=casadi_fabs(a09);
   a09=(a09/a06);
-  a30=(a30+a09);
-  a28=(a28*a30);
-  a24=(a13+a24);
-  a24=(a24+a25);
-  a24=(a24+a22);
-  a24=(a24-a20);
-  a20=casadi_sign(a24);
-  a20=(a28*a20);
-  a21=(a21-a20);
-  a03=(a03*a21);
+  a06=arg[5]? arg[5][5] : 0;
+  a09=(a09+a06);
+  a06=arg[5]? arg[5][14] : 0;
+  a09=(a09*a06);
+  a07=(a13+a07);
+  a07=(a07+a26);
+  a07=(a07+a22);
+  a07=(a07-a20);
+  a20=casadi_sign(a07);
+  a20=(a09*a20);
+  a27=(a27-a20);
+  a03=(a03*a27);
   a20=-5.0000000000000000e-01;
   a20=(a20*a01);
   a01=(a11-a02);
   a01=(a20*a01);
   a01=(a01/a02);
   a22=(a14*a16);
-  a17=(a17+a18);
-  a18=casadi_sign(a17);
-  a28=(a28*a18);
-  a22=(a22-a28);
+  a17=(a17+a23);
+  a23=casadi_sign(a17);
+  a09=(a09*a23);
+  a22=(a22-a09);
   a01=(a01*a22);
   a03=(a03+a01);
   if (res[0]!=0) res[0][0]=a03;
   a20=(a20/a02);
-  a20=(a20*a21);
+  a20=(a20*a27);
   a11=(a11+a02);
   a00=(a00*a11);
   a00=(a00/a02);
   a00=(a00*a22);
   a20=(a20+a00);
   if (res[0]!=0) res[0][1]=a20;
-  a20=arg[6]? arg[6][0] : 0;
-  a10=(a10*a24);
+  a00=arg[6]? arg[6][0] : 0;
+  a10=(a10*a07);
   a14=(a14*a17);
   a10=(a10+a14);
   a14=arg[5]? arg[5][15] : 0;
   a10=(a10*a14);
   a17=arg[5]? arg[5][10] : 0;
   a10=(a10/a17);
-  a10=(a20*a10);
+  a10=(a00*a10);
   a16=(a16-a10);
   if (res[1]!=0) res[1][0]=a16;
-  a19=(a19*a24);
+  a19=(a19*a07);
   a19=(a19*a14);
   a14=arg[5]? arg[5][11] : 0;
   a19=(a19/a14);
-  a19=(a20*a19);
-  a23=(a23-a19);
-  if (res[1]!=0) res[1][1]=a23;
-  a07=(a20*a07);
-  a27=(a27+a07);
-  if (res[2]!=0) res[2][0]=a27;
-  a26=(a20*a26);
-  a29=(a29+a26);
-  if (res[2]!=0) res[2][1]=a29;
-  a29=1.;
+  a19=(a00*a19);
+  a28=(a28-a19);
+  if (res[1]!=0) res[1][1]=a28;
+  a21=(a00*a21);
+  a18=(a18+a21);
+  if (res[2]!=0) res[2][0]=a18;
+  a24=(a00*a24);
+  a25=(a25+a24);
+  if (res[2]!=0) res[2][1]=a25;
+  a24=1.;
   a15=casadi_fabs(a15);
-  a26=casadi_inf;
-  a15=(a15<a26);
-  a29=(a29&&a15);
+  a21=casadi_inf;
+  a15=(a15<a21);
+  a15=(a24&&a15);
   a04=casadi_fabs(a04);
-  a04=(a04<a26);
-  a29=(a29&&a04);
+  a04=(a04<a21);
+  a15=(a15&&a04);
   a08=casadi_fabs(a08);
-  a08=(a08<a26);
-  a29=(a29&&a08);
+  a08=(a08<a21);
+  a15=(a15&&a08);
   a05=casadi_fabs(a05);
-  a05=(a05<a26);
-  a29=(a29&&a05);
+  a05=(a05<a21);
+  a15=(a15&&a05);
   a12=casadi_fabs(a12);
-  a12=(a12<a26);
-  a29=(a29&&a12);
+  a12=(a12<a21);
+  a15=(a15&&a12);
   a13=casadi_fabs(a13);
-  a13=(a13<a26);
-  a29=(a29&&a13);
+  a13=(a13<a21);
+  a15=(a15&&a13);
+  a13=casadi_fabs(a00);
+  a13=(a13<a21);
+  a15=(a15&&a13);
+  a13=0.;
+  a13=(a13<a00);
+  a03=casadi_fabs(a03);
+  a03=(a03<a21);
+  a24=(a24&&a03);
   a20=casadi_fabs(a20);
-  a20=(a20<a26);
-  a29=(a29&&a20);
-  if (res[3]!=0) res[3][0]=a29;
+  a20=(a20<a21);
+  a24=(a24&&a20);
+  a16=casadi_fabs(a16);
+  a16=(a16<a21);
+  a24=(a24&&a16);
+  a28=casadi_fabs(a28);
+  a28=(a28<a21);
+  a24=(a24&&a28);
+  a18=casadi_fabs(a18);
+  a18=(a18<a21);
+  a24=(a24&&a18);
+  a25=casadi_fabs(a25);
+  a25=(a25<a21);
+  a24=(a24&&a25);
+  a24=(!a24);
+  a25=4.;
+  a24=(a24?a25:0);
+  a24=(a13?a24:0);
+  a13=(!a13);
+  a25=3.;
+  a13=(a13?a25:0);
+  a24=(a24+a13);
+  a24=(a15?a24:0);
+  a15=(!a15);
+  a13=2.;
+  a15=(a15?a13:0);
+  a24=(a24+a15);
+  if (res[3]!=0) res[3][0]=a24;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step_checkout(void) {
@@ -1842,7 +2020,7 @@ CASADI_SYMBOL_EXPORT const char* unicycle_step_name_out(casadi_int i) {
     case 0: return "tau";
     case 1: return "theta_hat_next";
     case 2: return "e_w_next";
-    case 3: return "finite";
+    case 3: return "status";
     default: return 0;
   }
 }
@@ -1887,7 +2065,7 @@ CASADI_SYMBOL_EXPORT int unicycle_step_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* unicycle_theta_base:(theta[2],p[16])->(theta_base[2]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -1897,7 +2075,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base_checkout(void) {
@@ -1970,7 +2148,7 @@ CASADI_SYMBOL_EXPORT int unicycle_theta_base_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* unicycle_u:(q[3],v[2],p[16])->(u[2]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][1] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -1990,7 +2168,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u_checkout(void) {
