@@ -2,21 +2,60 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
 
 from .chained import ChainedForm, chained_form
-from .errors import PropertyError
+from .errors import (
+    ArgumentError,
+    OverBudget,
+    PropertyError,
+    ResourceError,
+    TimeLimitError,
+    hard_limit,
+)
 from .reduction import Check, Reduced, reduce_dynamics
 from .regressor import BaseParam, Regressor, regressor
 from .skew import SkewForm, skew_form
 from .spec import ModelSpec, load_model
 from .symbolic import sample_points
 from .transformed import Transformed, transform_dynamics
+
+#: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
+#: says otherwise (the bundled models take a few seconds to about a minute)
+DEFAULT_TIME_LIMIT = 600.0
+_TIME_LIMIT: ContextVar[float] = ContextVar("time_limit", default=DEFAULT_TIME_LIMIT)
+_SIZE_CAP = 100_000  # sympy nodes counted at most when describing a stage's input
+
+
+@contextlib.contextmanager
+def default_time_limit(seconds: float) -> Iterator[None]:
+    """Within the block, :func:`derive` calls without ``time_limit`` get ``seconds``.
+
+    For derivations that run inside other API calls (``emit.generate``,
+    ``simulate.ensure_package``), which do not pass a limit of their own.
+    """
+    _check_time_limit(seconds)
+    token = _TIME_LIMIT.set(float(seconds))
+    try:
+        yield
+    finally:
+        _TIME_LIMIT.reset(token)
+
+
+def _check_time_limit(seconds: float) -> None:
+    if (isinstance(seconds, bool) or not isinstance(seconds, int | float)
+            or not 0 < seconds < math.inf):
+        raise ArgumentError("time_limit",
+                            f"must be a positive number of seconds, got {seconds!r}")
 
 
 @dataclass(frozen=True)
@@ -109,31 +148,58 @@ class Derivation:
 
 
 def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
-           progress: Callable[[str], None] | None = None) -> Derivation:
+           progress: Callable[[str], None] | None = None,
+           time_limit: float | None = None) -> Derivation:
     """Run stages (7), (8)/(10), (12), (14)/(21), (22) and verify every property.
 
     ``chained="spec"`` uses the spec's transform (or the automatic search when the spec
     has none); ``"auto"`` always searches. With ``strict`` the first failed check raises
     :class:`PropertyError` naming the property, the model and the offending expression.
+
+    The whole derivation, loading the spec included, gets ``time_limit`` seconds (default
+    :data:`DEFAULT_TIME_LIMIT`, or what :func:`default_time_limit` set); past it
+    :class:`TimeLimitError` names the stage and the size of its input. The limit interrupts
+    a stage in the middle in the main thread (an alarm signal); in other threads it is
+    checked between stages. Sympy running out of stack or memory, or overflowing a float
+    (``RecursionError``, ``MemoryError``, ``OverflowError``), is a :class:`ResourceError`
+    naming the stage. Both are bad input (exit code 2), not failed properties.
     """
-    if isinstance(spec, str):
-        spec = load_model(spec)
+    seconds = _TIME_LIMIT.get() if time_limit is None else time_limit
+    _check_time_limit(seconds)
     say = progress or (lambda _msg: None)
+    source = spec.source if isinstance(spec, ModelSpec) else str(spec)
+    now: dict = {"stage": "load spec", "input": None}
+    deadline = time.monotonic() + seconds
     timings: dict[str, float] = {}
 
     def stage(name, fn, *args, **kw):
+        if time.monotonic() > deadline:  # the limit where the alarm cannot be used
+            raise OverBudget(limit)
+        now["stage"], now["input"] = name, args[-1]
         say(name)
         t0 = time.perf_counter()
         out = fn(*args, **kw)
         timings[name] = time.perf_counter() - t0
         return out
 
-    red = stage("reduce (7)", reduce_dynamics, spec)
-    ch = stage("chained form (8)", chained_form, red, mode=chained)
-    tr = stage("transform dynamics (12)", transform_dynamics, ch)
-    sk = stage("skew-symmetric form (14), (21)", skew_form, tr)
-    rg = stage("regressor (22)", regressor, sk)
-    extra = stage("properties", _final_checks, spec, ch, sk)
+    limit = None
+    try:
+        with hard_limit(seconds) as limit:
+            if isinstance(spec, str):
+                spec = load_model(spec)  # now["stage"] is "load spec"
+            source = spec.source
+            red = stage("reduce (7)", reduce_dynamics, spec)
+            ch = stage("chained form (8)", chained_form, red, mode=chained)
+            tr = stage("transform dynamics (12)", transform_dynamics, ch)
+            sk = stage("skew-symmetric form (14), (21)", skew_form, tr)
+            rg = stage("regressor (22)", regressor, sk)
+            extra = stage("properties", _final_checks, spec, ch, sk)
+    except OverBudget as exc:
+        if exc.token is not limit:
+            raise  # an enclosing limit's
+        raise TimeLimitError(source, seconds, now["stage"], _describe(now["input"])) from None
+    except (RecursionError, MemoryError, OverflowError) as exc:
+        raise ResourceError(source, now["stage"], exc, _describe(now["input"])) from None
     checks = red.checks + ch.checks + sk.checks + rg.checks + extra
     d = Derivation(spec=spec, reduced=red, chained_form=ch, transformed=tr, skew=sk,
                    regressor=rg, checks=checks, timings=timings)
@@ -142,6 +208,39 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
             if not c.ok:
                 raise PropertyError(spec.source, c.name, c.detail or c.how)
     return d
+
+
+def _describe(obj: object) -> str:
+    """How big the input of a stage is: sympy nodes of its matrices and expressions
+    (counted up to a cap, so that this stays cheap on a runaway expression)."""
+    if not dataclasses.is_dataclass(obj):
+        return ""
+    budget = _SIZE_CAP
+    total, largest = 0, ("", -1)
+    for f in dataclasses.fields(obj):
+        val = getattr(obj, f.name)
+        if isinstance(val, sp.MatrixBase):
+            entries = [(f"{f.name}[{i}][{j}]", val[i, j])
+                       for i in range(val.rows) for j in range(val.cols)]
+        elif isinstance(val, sp.Basic):
+            entries = [(f.name, val)]
+        else:
+            continue
+        for where, e in entries:
+            n = 0
+            for _ in sp.preorder_traversal(e):
+                n += 1
+                if n >= budget:
+                    break
+            budget -= n
+            total += n
+            if n > largest[1]:
+                largest = (where, n)
+            if budget <= 0:
+                return f"its input has over {_SIZE_CAP} sympy nodes"
+    if total == 0:
+        return ""
+    return f"its input has {total} sympy nodes, the largest entry {largest[0]} with {largest[1]}"
 
 
 def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check, ...]:

@@ -37,7 +37,9 @@ during the evaluation):
   (seconds for 11 square roots);
 * as a last line of defence, building stops with an error once it has taken more than
   :data:`TIME_BUDGET` seconds, also in the middle of one long sympy call (an alarm signal,
-  in the main thread; elsewhere a check between nodes).  This one depends on the machine;
+  :func:`codegen.errors.hard_limit`, in the main thread, nested inside the derivation's
+  own limit when the spec is loaded by ``derive``; elsewhere a check between nodes).  This
+  one depends on the machine;
   expressions of normal size take milliseconds, only inputs of several thousand characters
   with hundreds of function calls, or sympy's slow paths on complex constants
   (``atan2(acos(pi), acos(pi))``), come near it.
@@ -49,13 +51,10 @@ are refused.
 from __future__ import annotations
 
 import ast
-import contextlib
 import difflib
 import math
 import numbers
 import re
-import signal
-import threading
 import time
 import unicodedata
 import warnings
@@ -65,7 +64,7 @@ from fractions import Fraction
 
 import sympy as sp
 
-from .errors import ExpressionError
+from .errors import ExpressionError, OverBudget, hard_limit
 
 __all__ = [
     "CONSTANTS",
@@ -122,36 +121,6 @@ MAX_ROOT_BITS = 512  #: same bound where sympy may factor the number (roots, fun
 MAX_NUMERIC_IRRATIONALS = 6  #: irrational constants (radicals, functions of numbers)
 _BIG_ROOT_BITS = 64  #: a root of a base with bigger numbers counts as an irrational constant
 TIME_BUDGET = 5.0  #: seconds of sympy work allowed for one expression (a last resort)
-
-
-class _OverBudget(BaseException):
-    """Raised by the alarm; a BaseException so that sympy's ``except Exception`` blocks
-    cannot swallow it."""
-
-
-@contextlib.contextmanager
-def _hard_limit(seconds: float):
-    """Interrupt the block after ``seconds`` (SIGALRM), also inside one long sympy call
-    (``atan2(acos(pi), acos(pi))`` runs for a minute), where the cooperative check between
-    nodes never gets control. Only in the main thread and when no other timer is set;
-    elsewhere the cooperative check is the limit."""
-    usable = (seconds > 0 and hasattr(signal, "setitimer")
-              and threading.current_thread() is threading.main_thread()
-              and signal.getitimer(signal.ITIMER_REAL)[0] == 0)
-    if not usable:
-        yield
-        return
-
-    def _ring(signum, frame):
-        raise _OverBudget
-
-    previous = signal.signal(signal.SIGALRM, _ring)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
 MAX_MATRIX_ENTRIES = 10_000  #: entries of one matrix
 
 _SHOW_CHARS = 60
@@ -474,8 +443,9 @@ class _Parser:
         self.analyse(body)
         self.check_irrationals(len(set(self.charged.values())))
         self.deadline = time.perf_counter() + TIME_BUDGET
+        limit = None
         try:
-            with _hard_limit(TIME_BUDGET):
+            with hard_limit(TIME_BUDGET) as limit:
                 result = self.build(body)
             if not isinstance(result, sp.Expr):
                 raise self.fail(f"{_show(self.text)} is not a scalar expression")
@@ -483,7 +453,9 @@ class _Parser:
                 raise self.fail(f"{_show(self.text)} evaluates to an infinite or undefined value")
         except ExpressionError:
             raise
-        except _OverBudget:
+        except OverBudget as exc:
+            if exc.token is not limit:
+                raise  # the budget of an enclosing derivation: not this expression's
             raise self.fail(
                 f"expression {_show(self.text)} is too expensive to evaluate (over {TIME_BUDGET} s)"
             ) from None
