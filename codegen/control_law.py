@@ -18,6 +18,7 @@ import sympy as sp
 from .derive import Derivation
 from .errors import SpecError
 from .names import Gain
+from .regressor import gamma_matrix
 from .symbolic import simp, simp_matrix
 
 
@@ -104,11 +105,7 @@ def _gains(d: Derivation) -> Gains:
     c = add(Gain("c", positive=True), ct.c)
     Lam = sp.Matrix(m, m, lambda i, j: add(Gain(f"Lambda_{i + 1}_{j + 1}", real=True),
                                            ct.Lambda[i][j]))
-    Gam = ct.Gamma
-    if p and len(Gam) != p:
-        raise SpecError(spec.source, "controller.Gamma",
-                        f"needs {p} x {p} (one entry per base parameter "
-                        f"{', '.join(map(str, d.theta))}), got {len(Gam)} x {len(Gam)}")
+    Gam = gamma_matrix(spec, d.base)
     diagonal = all(Gam[i][j] == 0 for i in range(p) for j in range(p) if i != j)
     if diagonal:
         gsyms = tuple(add(Gain(f"Gamma_{i + 1}", positive=True), Gam[i][i])

@@ -30,6 +30,7 @@ from . import __version__, escape
 from .control_law import ControlLaw, control_law
 from .derive import Derivation, derive
 from .errors import GenerationError
+from .regressor import base_value
 from .spec import ModelSpec, load_model
 from .to_casadi import CasadiModel, build_casadi
 
@@ -131,8 +132,7 @@ def metadata(d: Derivation, law: ControlLaw, cm: CasadiModel) -> dict:
         "theta_definitions": [str(b.definition) for b in d.base],
         "physical_names": [p.symbol.name for p in spec.unknown],
         "theta_true": [p.true for p in spec.unknown],
-        "theta_hat0": [float(b.definition.subs({p.symbol: p.estimate for p in spec.unknown}))
-                       for b in d.base],
+        "theta_hat0": [base_value(b, spec, "estimate") for b in d.base],
         "known": {s.name: v for s, v in spec.known},
         "p_names": list(law.gains.names),
         "p_default": list(law.gains.defaults),

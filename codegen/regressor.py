@@ -8,12 +8,13 @@ columns are dropped, and columns that are constant combinations of others are me
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
 
-from .errors import PropertyError
+from .errors import PropertyError, SpecError
 from .reduction import Check
 from .skew import SkewForm
 from .symbolic import free_symbols_sorted, poly_coeffs, sample_points, simp, simp_matrix, zero_test
@@ -99,7 +100,7 @@ def regressor(sk: SkewForm) -> Regressor:
             continue
         cols.append(col)
         defs.append(sp.Mul(*[s**e for s, e in zip(phys, mo, strict=True)]))
-    cols, defs, merges = _merge_dependent(cols, defs, spec.source)
+    cols, defs, merges = _merge_dependent(cols, defs, spec.source, dict(spec.known))
     theta, base = [], []
     # a lumped parameter gets a name no spec symbol has (else sympy would merge the two)
     used = ({s.name for s in spec.q} | {s.name for s, _ in spec.known}
@@ -118,36 +119,142 @@ def regressor(sk: SkewForm) -> Regressor:
     recon = Phi * sp.Matrix([b.definition for b in base]) + Y0 - Y if cols else Y0 - Y
     rc = zero_test(recon)
     checks = [Check("Phi theta + Y0 reconstructs M3 xi' + C3 xi + G3", rc.ok, rc.how,
-                    rc.offending or "; ".join(f"{b.symbol} = {b.definition}" for b in base)
-                    + (f"; merged: {merges}" if merges else ""))]
+                    rc.offending or "; ".join(_defined(b, spec) for b in base)
+                    + (f"; merged: {merges}" if merges else "")),
+              _rank_check(Phi, dict(spec.known))]
+    gamma_matrix(spec, tuple(base))
     return Regressor(skew=sk, xi=xi, xidot=xidot, Phi=Phi, Y0=Y0, theta=tuple(theta),
                      base=tuple(base), checks=tuple(checks))
 
 
-def _merge_dependent(cols: list[sp.Matrix], defs: list[sp.Expr], source: str):
-    """Merge columns that are constant linear combinations of earlier ones."""
+def gamma_matrix(spec, base: tuple[BaseParam, ...]) -> tuple[tuple[float, ...], ...]:
+    """The spec's Γ of (33), one row per base parameter (a number means times I).
+
+    Checked here, where the base parameters are first known, so that ``verify`` refuses
+    a Γ of the wrong size instead of ``generate`` later."""
+    ct, p = spec.controller, len(base)
+    Gam = ct.Gamma
+    if ct.Gamma_scalar and p:
+        Gam = tuple(tuple(Gam[0][0] if i == j else 0.0 for j in range(p)) for i in range(p))
+    if p and len(Gam) != p:
+        names = ", ".join(f"{b.symbol} = {b.definition}" if b.symbol != b.definition
+                          else str(b.symbol) for b in base)
+        raise SpecError(spec.source, "controller.Gamma",
+                        f"needs {p} x {p} (one entry per base parameter: {names}), got "
+                        f"{len(Gam)} x {len(Gam)}")
+    return Gam
+
+
+def base_value(b: BaseParam, spec, attr: str = "true") -> float:
+    """A base parameter's value from the physical ``true`` or ``estimate`` values and the
+    known constants' values (its definition may hold both: Iw/R**2 + m0)."""
+    vals = {p.symbol: getattr(p, attr) for p in spec.unknown}
+    vals.update(dict(spec.known))
+    return float(b.definition.xreplace(vals))
+
+
+def _defined(b: BaseParam, spec) -> str:
+    if b.definition == b.symbol:
+        return f"{b.symbol} (true {base_value(b, spec):.4g}, initial "\
+               f"{base_value(b, spec, 'estimate'):.4g})"
+    return (f"{b.symbol} = {b.definition} (true {base_value(b, spec):.4g}, initial "
+            f"{base_value(b, spec, 'estimate'):.4g})")
+
+
+#: sample points of the identifiability check
+RANK_POINTS = 24
+
+
+def _rank_check(Phi: sp.Matrix, known: dict) -> Check:
+    """Φ has full column rank p: Φ stacked at random points, known constants at their
+    values (where the robot runs), has numeric rank p. Full rank of the stack means no
+    constant combination of θ is invisible to every state, so θ̂ cannot drift along one."""
+    p = Phi.cols
+    name = "Phi has full column rank (identifiable)"
+    how = f"numeric: rank of Phi stacked at {RANK_POINTS} random points, known constants at values"
+    if p == 0:
+        return Check(name, True, "no unknown parameters", "rank 0 of 0")
+    stack = _column_samples([Phi[:, k] for k in range(p)], known, n=RANK_POINTS)
+    sv = np.linalg.svd(stack, compute_uv=False)
+    r = int(np.sum(sv > 1e-9 * sv[0])) if sv[0] > 0 else 0
+    return Check(name, r == p, how, f"rank {r} of {p}")
+
+
+#: exponents tried for each known constant in a merge coefficient r * prod(k_i ** e_i)
+_MAX_EXPONENT = 4
+
+
+def _known_settings(known: dict) -> list[dict]:
+    """The known constants at their values, then each alone scaled by 1.37, then all by
+    0.71: a dependency through the constants holds at every setting, and the settings
+    tell the exponent of each constant apart."""
+    syms = sorted(known, key=lambda s: s.name)
+    out = [dict(known)]
+    for s in syms:
+        out.append({**known, s: known[s] * 1.37})
+    out.append({s: v * 0.71 for s, v in known.items()})
+    return out
+
+
+def _column_samples(cols: list[sp.Matrix], kv: dict, n: int = 16):
+    """Columns at ``n`` points of their other symbols, the known constants at ``kv``."""
+    syms = free_symbols_sorted(*cols)
+    vary = [s for s in syms if s not in kv]
+    pts = sample_points(vary, n=n, seed=11)
+    fs = [sp.lambdify(syms, c, "numpy") for c in cols]
+    return np.array([[np.array(f(*[p[s] if s in p else kv[s] for s in syms]),
+                               dtype=float).ravel() for p in pts] for f in fs]
+                    ).reshape(len(cols), -1).T
+
+
+def _coefficient(values: list[float], settings: list[dict]) -> sp.Expr | None:
+    """r * prod(k ** e) equal to ``values`` (one per setting of the known constants)."""
+    if all(abs(v) <= 1e-12 for v in values):
+        return sp.Integer(0)
+    syms = [s for s in sorted(settings[0], key=lambda s: s.name) if settings[0][s] != 0]
+    ranges = [range(-_MAX_EXPONENT, _MAX_EXPONENT + 1)] * len(syms)
+    for exps in sorted(itertools.product(*ranges), key=lambda e: (sum(map(abs, e)), e)):
+        mono = [float(np.prod([kv[s] ** e for s, e in zip(syms, exps, strict=True)]))
+                for kv in settings]
+        r = values[0] / mono[0]
+        if all(abs(r * mo - v) <= 1e-9 * max(1.0, abs(v)) for mo, v in zip(mono, values,
+                                                                         strict=True)):
+            rat = sp.nsimplify(r, tolerance=1e-10, rational=True)
+            return rat * sp.Mul(*[s**e for s, e in zip(syms, exps, strict=True)])
+    return None
+
+
+def _merge_dependent(cols: list[sp.Matrix], defs: list[sp.Expr], source: str,
+                     known: dict | None = None):
+    """Merge columns that are linear combinations of earlier ones with coefficients in the
+    known constants (a rolling wheel: col_Iw = col_m / R**2, base parameter m + Iw/R**2).
+
+    Dependence is detected numerically with the known constants at their values (that is
+    where the robot's Φ must have full rank), the coefficients are identified as monomials
+    in the known constants at three settings of them, and every merge is then verified
+    exactly (or certified at random points) by ``zero_test``.
+    """
     if not cols:
         return cols, defs, ""
-    syms = free_symbols_sorted(*cols)
-    pts = sample_points(syms, n=12, seed=11)
-    fs = [sp.lambdify(syms, c, "numpy") for c in cols]
-    samples = np.array([[np.array(f(*[p[s] for s in syms]), dtype=float).ravel()
-                         for p in pts] for f in fs]).reshape(len(cols), -1).T
+    settings = _known_settings(dict(known or {}))
+    samples = [_column_samples(cols, kv) for kv in settings]
     kept: list[int] = []
     comb: dict[int, list[tuple[int, sp.Expr]]] = {}
     for k in range(len(cols)):
         trial = kept + [k]
-        if np.linalg.matrix_rank(samples[:, trial], tol=1e-9) == len(trial):
+        if np.linalg.matrix_rank(samples[0][:, trial], tol=1e-9) == len(trial):
             kept.append(k)
             continue
-        coef, *_ = np.linalg.lstsq(samples[:, kept], samples[:, k], rcond=None)
-        rat = [sp.nsimplify(c, tolerance=1e-9, rational=True) for c in coef]
-        res = cols[k] - sum((r * cols[i] for r, i in zip(rat, kept, strict=True)),
-                            sp.zeros(*cols[k].shape))
-        if not zero_test(res).ok:
-            raise PropertyError(source, "linear in parameters",
-                                f"regressor column of {defs[k]} is a non-constant combination "
-                                "of the others; lump the parameters by hand",
+        coefs = [np.linalg.lstsq(S[:, kept], S[:, k], rcond=None)[0] for S in samples]
+        rat = [_coefficient([float(c[i]) for c in coefs], settings) for i in range(len(kept))]
+        res = (cols[k] - sum((r * cols[i] for r, i in zip(rat, kept, strict=True)),
+                             sp.zeros(*cols[k].shape)) if None not in rat else None)
+        if res is None or not zero_test(res).ok:
+            raise PropertyError(source, "Phi identifiable",
+                                f"the regressor column of {defs[k]} depends on those of "
+                                + ", ".join(str(defs[i]) for i in kept)
+                                + " at the known constants' values, but not through a "
+                                "monomial in them; lump these parameters by hand",
                                 key="parameters.unknown")
         comb[k] = [(i, r) for i, r in zip(kept, rat, strict=True) if r != 0]
     new_defs = {i: defs[i] for i in kept}

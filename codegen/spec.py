@@ -85,6 +85,7 @@ class ControllerSpec:
     tau_max: float
     Lambda: tuple[tuple[float, ...], ...]
     Gamma: tuple[tuple[float, ...], ...]
+    Gamma_scalar: bool = False
     heat: HeatSpec = field(default_factory=HeatSpec)
     switching: str = "sign"
     phi: float = 0.05
@@ -540,7 +541,12 @@ def _parse_controller(rd: _Reader, data: dict, m: int, p: int, chained: ChainedS
     if not np.all(eig.real > 0):
         raise rd.fail("Lambda", "needs all eigenvalues in the right half plane, got "
                       + ", ".join(f"{e:.3g}" for e in eig))
-    Gam = _diag_or_matrix(rd, ct, "Gamma", max(p, 1)) if p else ()
+    # Γ has one entry per *base* parameter, known only after lumping: its size is checked
+    # by the control-law stage; a number means that number times the identity
+    gval = ct.get("Gamma")
+    Gamma_scalar = isinstance(gval, int | float) and not isinstance(gval, bool)
+    gsize = len(gval) if isinstance(gval, list) and gval else 1
+    Gam = _diag_or_matrix(rd, ct, "Gamma", gsize) if p else ()
     if p:
         G = np.array(Gam, dtype=float)
         if not np.allclose(G, G.T) or np.any(np.linalg.eigvalsh((G + G.T) / 2) <= 0):
@@ -572,7 +578,8 @@ def _parse_controller(rd: _Reader, data: dict, m: int, p: int, chained: ChainedS
     sigma = rd.number(ct, "sigma", 0.0, nonneg=True)
     del top
     return ControllerSpec(k_u=k_u, rho=tuple(rho), c=c, tau_max=tau_max, Lambda=Lam,
-                          Gamma=Gam, heat=heat, switching=switching, phi=phi,
+                          Gamma=Gam, Gamma_scalar=Gamma_scalar, heat=heat,
+                          switching=switching, phi=phi,
                           adaptation=adaptation, sigma=sigma)
 
 

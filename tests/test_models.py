@@ -228,7 +228,11 @@ def test_trailers_use_the_last_trailer_position(derived):
     for name, n in (("unicycle_trailer", 4), ("unicycle_two_trailers", 5)):
         d = derived(name)
         assert len(d.q) == n and len(d.chains) == 1 and len(d.chains[0]) == n - 1
-        assert len(d.theta) == len(d.spec.unknown)
+        # k trailers: the trailer inertias I1..Ik act only through the masses (identifiable
+        # base parameters m0 + I1/d1^2, I0, ..., mk - Ik/dk^2): 2 + k of 2 + 2k unknowns
+        k = n - 3
+        assert len(d.spec.unknown) == 2 + 2 * k and len(d.theta) == 2 + k
+        assert all(not b.definition.is_Symbol or b.definition.name in ("I0",) for b in d.base)
         assert "rescaled" in d.chained_form.method
 
 
