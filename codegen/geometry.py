@@ -580,7 +580,7 @@ class GeometryReport:
                      f"{yn[self.s1_preserves_delta1]}")
         if self.failures:
             lines.append("failed conditions (for s1 itself; the search may still succeed with the "
-                         "rescaled generator s1/(dh1·s1), NOTES item 6):")
+                         "rescaled generator s1/(dh1·s1), docs/errata.md item 6):")
             lines += [f"  - {f}" for f in self.failures]
         else:
             lines.append("all conditions of the constructive method hold")

@@ -150,7 +150,7 @@ def reduce_dynamics(spec: ModelSpec) -> Reduced:
         raise PropertyError(
             src, "rank B1 = m",
             f"B1 = S^T B = {sp.sstr(B1)} has rank {rk} < m = {m}: the inputs cannot act on "
-            "every velocity (is B misprinted? see NOTES item 1)", key="dynamics.B")
+            "every velocity (is B misprinted? see docs/errata.md item 1)", key="dynamics.B")
     checks.append(Check("rank B1 = m", True, "numeric at random points", f"rank {rk}"))
     return Reduced(spec=spec, q=q, v=v, S=S, M=spec.M, C=C, G=spec.G, B=spec.B,
                    qdot=qdot_v, M1=M1, C1=C1, G1=G1, B1=B1, checks=tuple(checks))
