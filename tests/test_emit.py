@@ -549,5 +549,5 @@ def test_generated_init_has_no_generator_imports(pkg_dir):
     imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*)", src))
     # the standard library only (os, tempfile: the private copy of a stale library), and
     # numpy and casadi
-    assert imports <= {"json", "math", "os", "re", "tempfile", "warnings", "pathlib", "casadi",
+    assert imports <= {"json", "math", "os", "tempfile", "warnings", "pathlib", "casadi",
                        "numpy"}, imports

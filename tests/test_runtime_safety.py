@@ -553,6 +553,11 @@ def test_runtime_p_rules_accept_what_the_spec_accepts(pkg):
     with pytest.raises(ValueError, match="parameter k_u1: expected a number, got bool"):
         pkg.Controller(p={"k_u1": True})
     assert pkg.TAU_MAX == load_model("unicycle").controller.tau_max
+    for nm in ("k_u1", "k_u2", "rho_1_1", "phi", "c"):
+        with pytest.raises(ValueError, match=rf"^unicycle: parameter {nm}: must be positive"):
+            pkg.params(**{nm: 0.0})
+    # the known constants have no rule but finiteness
+    pkg.params(R=-1.0, L=0.0)
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,6 @@ falls back to the serialized functions, and refuses to import when neither match
 import json as _json
 import math as _math
 import os as _os
-import re as _re
-import tempfile as _tempfile
 import warnings as _warnings
 from pathlib import Path as _Path
 
@@ -74,9 +72,11 @@ def _load_private_copy(lib):
     """``lib`` loaded from a copy under a unique file name, then unlinked: the dynamic
     loader hands back a library it already loaded from the same path (a package
     regenerated in this process) instead of reading the new file."""
+    import tempfile  # only here: it takes longer to import than the rest of the package
+
     for where in (_HERE, None):  # next to the package; the temp dir if that is read-only
         try:
-            fd, tmp = _tempfile.mkstemp(prefix=f".{_NAME}_functions-", suffix=".so", dir=where)
+            fd, tmp = tempfile.mkstemp(prefix=f".{_NAME}_functions-", suffix=".so", dir=where)
         except OSError:
             continue
         try:
@@ -150,14 +150,20 @@ class SimulationError(RuntimeError):
 _GAINS = {nm: i for i, nm in enumerate(P_NAMES) if i >= len(metadata["known"])}
 
 
-def _gains_like(pattern):
-    return tuple((nm, i) for nm, i in _GAINS.items() if _re.fullmatch(pattern, nm))
+def _gains_named(stem, parts=1):
+    """The gains STEM + n (with parts=2: STEM + n_k), e.g. k_u1, rho_1_1, heat_beta2."""
+    out = []
+    for nm, i in _GAINS.items():
+        rest = nm[len(stem):].split("_") if nm.startswith(stem) else []
+        if len(rest) == parts and all(r.isdigit() for r in rest):
+            out.append((nm, i))
+    return tuple(out)
 
 
-_POSITIVE = _gains_like(r"k_u\d+|rho_\d+_\d+")
-_NONNEG = _gains_like(r"sigma|sliding_scale|adapt_scale")
-_NONZERO = _gains_like(r"heat_(a|b|beta)\d+")
-_BETA = tuple(i for _, i in _gains_like(r"heat_beta\d+"))
+_POSITIVE = _gains_named("k_u") + _gains_named("rho_", 2)
+_NONNEG = tuple((nm, _GAINS[nm]) for nm in ("sigma", "sliding_scale", "adapt_scale"))
+_NONZERO = _gains_named("heat_a") + _gains_named("heat_b") + _gains_named("heat_beta")
+_BETA = tuple(i for _, i in _gains_named("heat_beta"))
 _LAMBDA = [[_GAINS[f"Lambda_{i + 1}_{j + 1}"] for j in range(N_V)] for i in range(N_V)]
 if "Gamma_1" in _GAINS or N_THETA == 0:
     _GAMMA = [[_GAINS[f"Gamma_{i + 1}"] if i == j else None for j in range(N_THETA)]
