@@ -1,15 +1,24 @@
-"""nhcodegen command line: models, generate, verify, show, simulate.
+"""nhcodegen command line: models, generate, verify, show, simulate, sweep.
 
 Only parses arguments and calls the public API of ``codegen``. Exit codes: 0 ok, 1 a
-property check failed (or a simulation diverged), 2 bad input or usage.
+property check failed (or a simulation diverged), 2 bad input or usage; every error is one
+line on stderr (``--debug`` shows the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (argparse prints the usage first), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _progress(quiet: bool):
@@ -29,12 +38,23 @@ def cmd_models(args) -> int:
     return 0
 
 
+def _time_limit(args):
+    """``--time-limit`` for the derivations that run inside other API calls (generate,
+    ensure_package)."""
+    from codegen.derive import default_time_limit
+
+    if args.time_limit is None:
+        return contextlib.nullcontext()
+    return default_time_limit(args.time_limit)
+
+
 def cmd_generate(args) -> int:
     from codegen.emit import GenerateConfig, generate
 
-    g = generate(args.spec, GenerateConfig(out=Path(args.out), chained=args.chained,
-                                           compile=not args.no_compile),
-                 progress=_progress(args.quiet))
+    with _time_limit(args):
+        g = generate(args.spec, GenerateConfig(out=Path(args.out), chained=args.chained,
+                                               compile=not args.no_compile),
+                     progress=_progress(args.quiet))
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in g.timings.items())
     print(f"wrote {g.path} ({'compiled' if g.compiled else 'not compiled'}; {stages})")
     return 0
@@ -44,7 +64,7 @@ def cmd_verify(args) -> int:
     import codegen
 
     d = codegen.derive(args.spec, chained=args.chained, strict=False,
-                       progress=_progress(args.quiet))
+                       progress=_progress(args.quiet), time_limit=args.time_limit)
     print(d.report())
     return 0 if d.ok else 1
 
@@ -58,7 +78,8 @@ def cmd_show(args) -> int:
 
         print(show_geometry(codegen.load_model(args.spec)))
         return 0
-    d = codegen.derive(args.spec, chained=args.chained, progress=_progress(args.quiet))
+    d = codegen.derive(args.spec, chained=args.chained, progress=_progress(args.quiet),
+                       time_limit=args.time_limit)
     what = [w.strip() for w in args.what.split(",")] if args.what else None
     print(show(d, what=what, latex=args.latex, chained_coords=args.z))
     return 0
@@ -84,11 +105,16 @@ def cmd_simulate(args) -> int:
 
     from codegen.errors import SpecError
     from codegen.simulate import ensure_package, import_package, save_result, summary
+    from codegen.sweep import check_horizon, check_output
 
-    say = _progress(args.quiet)
-    pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=say)
-    pkg = import_package(pkg_dir)
+    check_horizon(args.T, args.dt)  # what is given; the spec's defaults are checked later
+    if args.out:
+        check_output(args.out, (".npz", ".csv"))
     pv = _parse_p(args.p)
+    say = _progress(args.quiet)
+    with _time_limit(args):
+        pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=say)
+    pkg = import_package(pkg_dir)
     for k in pv:
         if k not in pkg.P_NAMES:
             raise SpecError("--p", k, f"unknown parameter; known: {', '.join(pkg.P_NAMES)}")
@@ -131,28 +157,25 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    import json
-
     from codegen.simulate import ensure_package
-    from codegen.sweep import sweep
+    from codegen.sweep import check_arguments, check_output, sweep
 
-    pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=_progress(args.quiet))
+    check_arguments(args.runs, T=args.T, dt=args.dt, seed=args.seed, workers=args.workers)
+    if args.out:
+        check_output(args.out)
+    with _time_limit(args):
+        pkg_dir = ensure_package(args.target, out=args.gen_dir,
+                                 progress=_progress(args.quiet))
     res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
                 workers=args.workers)
     print(res.summary())
     if args.out:
-        Path(args.out).write_text(json.dumps({
-            "runs": args.runs, "T": args.T, "dt": args.dt, "seconds": res.seconds,
-            "runs_per_second": res.runs_per_second, "workers": res.workers,
-            "diverged": int(res.diverged.sum()),
-            "final_Z_norm": [None if x != x else x for x in res.final_Z_norm.tolist()],
-        }, indent=2))
-        print(f"wrote {args.out}")
+        print(f"wrote {res.save(args.out)}")
     return 1 if res.diverged.any() else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="nhcodegen",
         description="Generate verified adaptive robust controllers for nonholonomic robots.")
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -161,11 +184,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("models", help="list the bundled models")
     p.set_defaults(fn=cmd_models)
 
+    def time_limit(p):
+        p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                       help="time budget of the derivation (default 600 s); past it the "
+                       "stage that was running is named and nothing is written")
+
     def common(p, spec_help="bundled model name or path to a spec .toml"):
         p.add_argument("spec", metavar="SPEC|NAME", help=spec_help)
         p.add_argument("--chained", choices=("spec", "auto"), default="spec",
                        help="chained transform from the spec (default) or automatic search")
         p.add_argument("--quiet", action="store_true", help="no progress messages")
+        time_limit(p)
 
     p = sub.add_parser("generate", help="generate the controller package")
     common(p)
@@ -188,8 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Lie brackets, distributions, involutivity, transform found")
     p.set_defaults(fn=cmd_show)
 
-    p = sub.add_parser("simulate", help="closed-loop simulation (generates first if needed)")
-    p.add_argument("target", metavar="NAME|SPEC|DIR")
+    from codegen.simulate import TARGET_RULES
+
+    target_help = "bundled model name, spec .toml or generated package directory (below)"
+    p = sub.add_parser("simulate", help="closed-loop simulation (generates first if needed)",
+                       epilog=TARGET_RULES)
+    p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
     p.add_argument("--T", type=float, default=None, help="horizon in s (spec default)")
     p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
     p.add_argument("--seed", type=int, default=None, help="disturbance seed")
@@ -201,11 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE", help="save the run as .npz or .csv")
     p.add_argument("--gen-dir", default="generated", help="where packages are generated")
     p.add_argument("--quiet", action="store_true")
+    time_limit(p)
     p.set_defaults(fn=cmd_simulate)
 
     p = sub.add_parser("sweep", help="Monte Carlo: disturbed runs with random initial states "
-                       "and parameter errors, on all cores")
-    p.add_argument("target", metavar="NAME|SPEC|DIR")
+                       "and parameter errors, on all cores", epilog=TARGET_RULES)
+    p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--T", type=float, default=30.0)
     p.add_argument("--dt", type=float, default=1e-3)
@@ -214,25 +248,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.json")
     p.add_argument("--gen-dir", default="generated")
     p.add_argument("--quiet", action="store_true")
+    time_limit(p)
     p.set_defaults(fn=cmd_sweep)
     return ap
 
 
+def _input(args) -> str:
+    """What the verb works on, for an error that does not say (SPEC, TARGET or the verb)."""
+    return getattr(args, "spec", None) or getattr(args, "target", None) or args.verb
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
     try:
-        from codegen.errors import CodegenError
+        from codegen.errors import ArgumentError, CodegenError, one_line
+        ap = build_parser()
     except ImportError as exc:  # pragma: no cover
         print(f"nhcodegen: cannot import codegen: {exc}", file=sys.stderr)
         return 2
+    args = ap.parse_args(argv)
     try:
         return int(args.fn(args) or 0)
+    except ArgumentError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc.flag}: {exc.problem}", file=sys.stderr)
+        return exc.exit_code
     except CodegenError as exc:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except (RecursionError, MemoryError, OverflowError) as exc:
+        # sympy, tomllib or numpy giving up on an input too large or nested too deeply
+        if args.debug:
+            raise
+        why = ("the input is nested too deeply" if isinstance(exc, RecursionError) else
+               "the input is too large" if isinstance(exc, MemoryError) else
+               "a number in the input is too large")
+        print(f"error: {_input(args)}: {type(exc).__name__}: {one_line(exc)} ({why})",
+              file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file that cannot be read or written
+        if args.debug:
+            raise
+        print(f"error: {exc.filename or _input(args)}: {exc.strerror or one_line(exc)}",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

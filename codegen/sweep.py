@@ -9,7 +9,11 @@ evaluates), or any executor the caller hands in (processes, dask, ray, mpi4py.fu
 
 from __future__ import annotations
 
+import json
+import math
+import numbers
 import os
+import tempfile
 import time
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -17,8 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ArgumentError, SpecError
+
 _CACHE: dict = {}
 _BLOW_UP = 1e8  # the bound simulate() calls a divergence
+MAX_STEPS = 10**9  #: steps of one run at most (T / dt)
 
 
 @dataclass(frozen=True)
@@ -36,12 +43,109 @@ class SweepResult:
     meta: dict = field(default_factory=dict)
 
     def summary(self) -> str:
+        """One line: runs, throughput, divergences and the outcome of the finished runs."""
         ok = ~self.diverged
-        return (f"{len(self.diverged)} runs in {self.seconds:.2f} s "
+        head = (f"{len(self.diverged)} runs in {self.seconds:.2f} s "
                 f"({self.runs_per_second:.1f} runs/s, {self.workers} workers); diverged: "
-                f"{int(self.diverged.sum())}; |Z(T)| median {np.median(self.final_Z_norm[ok]):.3g}"
+                f"{int(self.diverged.sum())}")
+        if not ok.any():
+            return head + " (every run)"
+        return (head + f"; |Z(T)| median {np.median(self.final_Z_norm[ok]):.3g}"
                 f", max {np.max(self.final_Z_norm[ok]):.3g}; V(T) < V(0) in "
                 f"{int(np.sum(self.V_end[ok] < self.V0[ok]))} runs")
+
+    def to_json(self) -> dict:
+        """The numbers :meth:`save` writes (NaN, the diverged runs, as ``null``)."""
+        return {
+            "runs": len(self.diverged), "T": self.meta.get("T"), "dt": self.meta.get("dt"),
+            "seed": self.meta.get("seed"), "seconds": self.seconds,
+            "runs_per_second": self.runs_per_second, "workers": self.workers,
+            "diverged": int(self.diverged.sum()),
+            "final_Z_norm": [None if x != x else x for x in self.final_Z_norm.tolist()],
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`to_json` to ``path`` (a .json file, see :func:`check_output`)."""
+        path = check_output(path)
+        path.write_text(json.dumps(self.to_json(), indent=2))
+        return path
+
+
+def check_output(path: str | Path, suffixes: tuple[str, ...] = (".json",)) -> Path:
+    """``path`` as a result file that can be written, checked before any run: a name
+    ending in one of ``suffixes`` (.json for :meth:`SweepResult.save`; the CLI checks
+    ``simulate --out`` with .npz, .csv), not a directory, in an existing directory where
+    a file can be created (tried: permissions alone do not tell, for root or a read-only
+    file system). Raises :class:`~codegen.errors.SpecError` naming ``--out``."""
+    path = Path(path)
+    if path.is_dir():
+        raise SpecError(str(path), "--out", "is a directory, not a file name")
+    if path.suffix not in suffixes:
+        raise SpecError(str(path), "--out", f"must end in {' or '.join(suffixes)}")
+    parent = path.parent
+    if not parent.is_dir():
+        raise SpecError(str(path), "--out", f"directory {str(parent)!r} does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".nhcodegen-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SpecError(str(path), "--out",
+                        f"cannot create a file in {str(parent)!r} ({exc.strerror})") from None
+    if path.exists() and not os.access(path, os.W_OK):
+        raise SpecError(str(path), "--out", "exists and cannot be overwritten (read-only)")
+    return path
+
+
+def _positive_int(name: str, value: object, *, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ArgumentError(name, f"must be a positive integer, got {value!r}")
+
+
+def _positive_float(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ArgumentError(name, f"must be a number, got {value!r}")
+    if not 0 < float(value) < math.inf:
+        raise ArgumentError(name, f"must be positive and finite, got {value!r}")
+    return float(value)
+
+
+def check_horizon(T: float | None, dt: float | None, *, max_steps: int = MAX_STEPS) -> None:
+    """Refuse a horizon ``T`` and step ``dt`` no run can use, before anything is computed:
+    not positive and finite, ``dt > T`` (no step), or more than ``max_steps`` steps.
+    ``None`` (the spec's default, not known here) skips the checks that need the value.
+    Raises :class:`~codegen.errors.ArgumentError` naming ``T`` or ``dt``."""
+    if T is not None:
+        T = _positive_float("T", T)
+    if dt is not None:
+        dt = _positive_float("dt", dt)
+    if T is None or dt is None:
+        return
+    if dt > T:
+        raise ArgumentError("dt", f"{dt:g} is longer than T = {T:g}: no step to take")
+    if T / dt > max_steps:
+        raise ArgumentError("T", f"T / dt = {T:g} / {dt:g} = {T / dt:.3g} steps, more than "
+                            f"{max_steps:.3g}: shorten T or lengthen dt")
+
+
+def check_arguments(runs: int, *, T: float, dt: float, seed: int = 0,
+                    workers: int | None = None, batch: int | None = None,
+                    q_spread: float = 0.5, theta_spread: float = 0.5) -> None:
+    """The argument checks of :func:`sweep`, callable before the package exists (the CLI
+    runs them before generating). Raises :class:`~codegen.errors.ArgumentError` naming the
+    argument."""
+    _positive_int("runs", runs)
+    check_horizon(T, dt)
+    _positive_int("workers", workers, allow_none=True)
+    _positive_int("batch", batch, allow_none=True)
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ArgumentError("seed", f"must be a non-negative integer, got {seed!r}")
+    for name, val in (("q_spread", q_spread), ("theta_spread", theta_spread)):
+        if (isinstance(val, bool) or not isinstance(val, numbers.Real)
+                or not 0 <= float(val) < math.inf):
+            raise ArgumentError(name, f"must be a non-negative finite number, got {val!r}")
 
 
 def _package(path: str):
@@ -162,7 +266,13 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float =
     The runs are cut into groups of ``batch`` (default 32, or runs / workers when that is
     smaller), one task each. Without ``executor`` the tasks run on a thread pool of
     ``workers`` threads (default: all cores).
+
+    Bad arguments (``runs < 1``, ``dt <= 0``, ``T`` shorter than one step, ...) raise
+    :class:`~codegen.errors.ArgumentError` (a ``ValueError``) before any run, see
+    :func:`check_arguments`.
     """
+    check_arguments(runs, T=T, dt=dt, seed=seed, workers=workers, batch=batch,
+                    q_spread=q_spread, theta_spread=theta_spread)
     path = str(Path(package).resolve())
     cases = draw_cases(_package(path), runs, seed=seed, q_spread=q_spread,
                        theta_spread=theta_spread)
