@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import json
 
-__all__ = ["c_comment", "c_string", "line_comment", "py_docstring_text", "py_literal"]
+__all__ = ["c_comment", "c_string", "line_comment", "printable_ascii", "py_docstring_text",
+           "py_literal"]
 
 
-def _ascii_escaped(text: str) -> str:
+def printable_ascii(text: str) -> str:
     r"""One printable-ASCII line: control and non-ASCII characters as ``\xNN``/``\uNNNN``."""
     out = []
     for ch in str(text):
@@ -46,13 +47,13 @@ def py_docstring_text(text: str) -> str:
     """``text`` for the inside of a ``\"\"\"`` docstring: backslashes and quotes escaped, one
     printable-ASCII line, so it can neither end the string nor form an escape."""
     body = str(text).replace("\\", "\\\\").replace('"', '\\"')
-    return _ascii_escaped(body)
+    return printable_ascii(body)
 
 
 def line_comment(text: str) -> str:
     """The body of a ``#`` or ``//`` comment line: one printable-ASCII line that cannot end
     in a line splice (backslash) nor hold a C trigraph."""
-    body = _ascii_escaped(str(text)).replace("\\", "/")
+    body = printable_ascii(str(text)).replace("\\", "/")
     return body.replace("??", "?_?")
 
 
