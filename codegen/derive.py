@@ -51,6 +51,11 @@ def default_time_limit(seconds: float) -> Iterator[None]:
         _TIME_LIMIT.reset(token)
 
 
+def current_time_limit() -> float:
+    """The time limit a :func:`derive` call without ``time_limit`` gets here."""
+    return _TIME_LIMIT.get()
+
+
 def _check_time_limit(seconds: float) -> None:
     if (isinstance(seconds, bool) or not isinstance(seconds, int | float)
             or not 0 < seconds < math.inf):
@@ -197,9 +202,9 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     except OverBudget as exc:
         if exc.token is not limit:
             raise  # an enclosing limit's
-        raise TimeLimitError(source, seconds, now["stage"], _describe(now["input"])) from None
+        raise TimeLimitError(source, seconds, now["stage"], describe_size(now["input"])) from None
     except (RecursionError, MemoryError, OverflowError) as exc:
-        raise ResourceError(source, now["stage"], exc, _describe(now["input"])) from None
+        raise ResourceError(source, now["stage"], exc, describe_size(now["input"])) from None
     checks = red.checks + ch.checks + sk.checks + rg.checks + extra
     d = Derivation(spec=spec, reduced=red, chained_form=ch, transformed=tr, skew=sk,
                    regressor=rg, checks=checks, timings=timings)
@@ -210,7 +215,7 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     return d
 
 
-def _describe(obj: object) -> str:
+def describe_size(obj: object) -> str:
     """How big the input of a stage is: sympy nodes of its matrices and expressions
     (counted up to a cap, so that this stays cheap on a runaway expression)."""
     if not dataclasses.is_dataclass(obj):

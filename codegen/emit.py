@@ -28,8 +28,8 @@ import jinja2
 
 from . import __version__, escape
 from .control_law import ControlLaw, control_law
-from .derive import Derivation, derive
-from .errors import GenerationError
+from .derive import Derivation, current_time_limit, derive, describe_size
+from .errors import GenerationError, OverBudget, ResourceError, TimeLimitError, hard_limit
 from .regressor import base_value
 from .spec import ModelSpec, load_model
 from .to_casadi import CasadiModel, build_casadi
@@ -69,6 +69,8 @@ class GenerateConfig:
     cflags: tuple[str, ...] = ("-O3", "-fPIC")
     ldflags: tuple[str, ...] = ("-shared",)
     chunk: int = CHUNK
+    #: seconds for derivation and control law together (None: derive's default, 600 s)
+    time_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -317,13 +319,14 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     out = Path(cfg.out)
     target = out / spec.name
     check_target(target)  # before the work; again under the lock
+    seconds = current_time_limit() if cfg.time_limit is None else cfg.time_limit
+    t_end = time.monotonic() + seconds
     if d is None:
-        d = derive(spec, chained=cfg.chained, progress=say)
+        d = derive(spec, chained=cfg.chained, progress=say, time_limit=seconds)
     timings["derive"] = time.perf_counter() - t0
     say("control law (23)-(33)")
     t1 = time.perf_counter()
-    law = control_law(d)
-    cm = build_casadi(law, spec.name)
+    law, cm = _law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
     timings["law"] = time.perf_counter() - t1
     say("C code")
     t2 = time.perf_counter()
@@ -357,6 +360,23 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
             raise
     timings["total"] = time.perf_counter() - t0
     return Generated(path=target, compiled=compiled, timings=timings)
+
+
+def _law_stage(d: Derivation, seconds: float, remaining: float
+               ) -> tuple[ControlLaw, CasadiModel]:
+    """The law (23)-(33) and its CasADi functions, within what is left of the budget."""
+    stage = "control law (23)-(33)"
+    limit = None
+    try:
+        with hard_limit(remaining) as limit:
+            law = control_law(d)
+            return law, build_casadi(law, d.spec.name)
+    except OverBudget as exc:
+        if exc.token is not limit:
+            raise
+        raise TimeLimitError(d.spec.source, seconds, stage, describe_size(d.skew)) from None
+    except (RecursionError, MemoryError, OverflowError) as exc:
+        raise ResourceError(d.spec.source, stage, exc, describe_size(d.skew)) from None
 
 
 def _swap(tmp: Path, target: Path) -> None:

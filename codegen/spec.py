@@ -193,6 +193,8 @@ def load_model(name_or_path: str | Path) -> ModelSpec:
         raise SpecError(source, "", "not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(source, "", f"invalid TOML: {exc}") from None
+    except RecursionError as exc:
+        raise SpecError(source, "", "invalid TOML: nested too deeply (RecursionError)") from exc
     return parse_spec(data, source=source, sha256=hashlib.sha256(raw).hexdigest())
 
 
@@ -240,8 +242,9 @@ class _Reader:
             return default
         if isinstance(val, bool) or not isinstance(val, int | float):
             raise self.fail(key, f"expected a number, got {type(val).__name__}")
-        if not math.isfinite(val):
-            raise self.fail(key, "not a finite number")
+        val = _finite_float(val)
+        if val is None:
+            raise self.fail(key, "not a finite number (or too large for a float)")
         if positive and val <= 0:
             raise self.fail(key, f"must be positive, got {val}")
         if nonneg and val < 0:
@@ -267,8 +270,9 @@ class _Reader:
     def _num(self, x: object, key: str, positive: bool) -> float:
         if isinstance(x, bool) or not isinstance(x, int | float):
             raise self.fail(key, f"expected a number, got {type(x).__name__}")
-        if not math.isfinite(x):
-            raise self.fail(key, "not a finite number")
+        x = _finite_float(x)
+        if x is None:
+            raise self.fail(key, "not a finite number (or too large for a float)")
         if positive and x <= 0:
             raise self.fail(key, f"must be positive, got {x}")
         return float(x)
@@ -285,6 +289,15 @@ class _Reader:
             got = f"{len(rows)}x{len(rows[0]) if rows else 0}"
             raise self.fail(key, f"expected a {shape[0]}x{shape[1]} matrix, got {got}")
         return rows
+
+
+def _finite_float(val: int | float) -> float | None:
+    """``val`` as a finite float, or None (inf, nan, or a TOML integer of 400 digits)."""
+    try:
+        out = float(val)
+    except OverflowError:
+        return None
+    return out if math.isfinite(out) else None
 
 
 def _get(data: dict, dotted: str) -> object:
@@ -380,8 +393,10 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     known = []
     for nm, val in known_t.items():
         key = f"parameters.known.{nm}"
-        if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
-            raise rd.fail(key, "expected a finite number")
+        if (isinstance(val, bool) or not isinstance(val, int | float)
+                or _finite_float(val) is None):
+            raise rd.fail(key, "expected a finite number (not too large for a float)")
+        val = float(val)
         known.append((sp.Symbol(nm, positive=True) if val > 0 else sp.Symbol(nm, real=True),
                       float(val)))
 

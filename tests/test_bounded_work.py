@@ -429,3 +429,14 @@ def test_target_rules_in_the_help(verb):
     # argparse re-wraps the paragraph (and may break at a hyphen): compare without spaces
     assert "".join(TARGET_RULES.split()) in "".join(res.stdout.split())
     assert "--time-limit" in res.stdout
+
+
+def test_generate_time_limit_covers_the_control_law_stage(tmp_path):
+    """B[2][0] = (1+x**2+y**2)**50: the derivation ends in seconds, the law would take many
+    minutes; generate's budget covers both and names the law stage."""
+    spec = spec_file(tmp_path, "slowlaw", '["L/R", "-L/R"]]', '["(1+x**2+y**2)**50", "-L/R"]]')
+    d = derive(str(spec), strict=False)
+    with pytest.raises(TimeLimitError, match=r"1 s time limit ran out in stage 'control law "
+                       r"\(23\)-\(33\)' \(its input has"):
+        generate(d, GenerateConfig(out=tmp_path / "out", time_limit=1.0))
+    assert not (tmp_path / "out" / "unicycle").exists()
