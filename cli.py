@@ -131,7 +131,7 @@ def cmd_simulate(args) -> int:
         return 2
     res = dict(res)
     res["theta_base"] = np.asarray(pkg.functions["theta_base"](res["theta"], res["p"])).ravel()
-    print(summary(res))
+    print(summary(res, pkg.metadata))
     if args.out:
         print(f"wrote {save_result(res, args.out)}")
     if args.plot:

@@ -30,7 +30,7 @@ from . import __version__, escape
 from .control_law import ControlLaw, control_law
 from .derive import Derivation, current_time_limit, derive, describe_size
 from .errors import GenerationError, OverBudget, ResourceError, TimeLimitError, hard_limit
-from .regressor import base_value
+from .regressor import base_value, must_be_positive
 from .spec import ModelSpec, load_model
 from .to_casadi import CasadiModel, build_casadi
 
@@ -135,6 +135,9 @@ def metadata(d: Derivation, law: ControlLaw, cm: CasadiModel) -> dict:
         "physical_names": [p.symbol.name for p in spec.unknown],
         "theta_true": [p.true for p in spec.unknown],
         "theta_hat0": [base_value(b, spec, "estimate") for b in d.base],
+        # base parameters that are positive for every physical value (masses, inertias,
+        # Ic + m d^2): an estimate below zero has left the physical region
+        "theta_positive": [must_be_positive(b, spec) for b in d.base],
         "known": {s.name: v for s, v in spec.known},
         "p_names": list(law.gains.names),
         "p_default": list(law.gains.defaults),

@@ -153,6 +153,13 @@ def base_value(b: BaseParam, spec, attr: str = "true") -> float:
     return float(b.definition.xreplace(vals))
 
 
+def must_be_positive(b: BaseParam, spec) -> bool:
+    """Whether θ_b > 0 for every physical value of the unknowns (declared positive): a mass,
+    an inertia, Ic + m d**2 — but not m1 - I1/d1**2. An estimate below zero then has left
+    the physical region."""
+    return bool(b.definition.xreplace(dict(spec.known)).is_positive)
+
+
 def _defined(b: BaseParam, spec) -> str:
     if b.definition == b.symbol:
         return f"{b.symbol} (true {base_value(b, spec):.4g}, initial "\

@@ -164,8 +164,28 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
     return generate(spec, GenerateConfig(out=Path(out)), progress=progress).path
 
 
-def summary(res: dict) -> str:
-    """‖Z‖ start/end, max |τ|, final θ̂, V start/end."""
+def unphysical_estimates(theta_hat: np.ndarray, meta: dict, t: np.ndarray | None = None
+                         ) -> list[str]:
+    """One text per base parameter that must be positive (a mass, an inertia, ...) and
+    whose estimate went below zero: its name, its least value and when."""
+    out = []
+    th = np.asarray(theta_hat, dtype=float).reshape(len(theta_hat), -1)
+    for k, (name, pos) in enumerate(zip(meta.get("theta_names", []),
+                                        meta.get("theta_positive", []), strict=False)):
+        if pos and th.shape[0] and np.nanmin(th[:, k]) < 0:
+            i = int(np.nanargmin(th[:, k]))
+            when = f" at t = {t[i]:.4g} s" if t is not None else ""
+            out.append(f"{name} estimate {th[i, k]:.4g}{when}")
+    return out
+
+
+PROJECTION_HINT = ('use adaptation = "projection" with lower bounds in [parameters.unknown] '
+                   "to keep the estimates physical")
+
+
+def summary(res: dict, meta: dict | None = None) -> str:
+    """‖Z‖ start/end, max |τ|, final θ̂, V start/end; with the package ``meta``, a warning
+    line when an estimate that must be positive went below zero."""
     Z = np.asarray(res["Z"])
     tau = np.asarray(res["tau"])
     lines = [
@@ -177,6 +197,10 @@ def summary(res: dict) -> str:
         f"theta_hat(end) = [{', '.join(f'{x:.4g}' for x in res['theta_hat'][-1])}]",
         f"V: {res['V'][0]:.4g} -> {res['V'][-1]:.4g}",
     ]
+    bad = unphysical_estimates(res["theta_hat"], meta or {}, np.asarray(res["t"]))
+    if bad:
+        lines.append("warning: estimates left the physical region (a mass or inertia below "
+                     f"zero): {'; '.join(bad)}; {PROJECTION_HINT}")
     return "\n".join(lines)
 
 

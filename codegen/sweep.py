@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ArgumentError, SpecError
+from .simulate import PROJECTION_HINT
 
 _CACHE: dict = {}
 _BLOW_UP = 1e8  # the bound simulate() calls a divergence
@@ -41,6 +42,8 @@ class SweepResult:
     runs_per_second: float
     workers: int
     meta: dict = field(default_factory=dict)
+    #: runs where an estimate that must be positive (a mass, an inertia) went below zero
+    unphysical: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     def summary(self) -> str:
         """One line: runs, throughput, divergences and the outcome of the finished runs."""
@@ -49,10 +52,15 @@ class SweepResult:
                 f"({self.runs_per_second:.1f} runs/s, {self.workers} workers); diverged: "
                 f"{int(self.diverged.sum())}")
         if not ok.any():
-            return head + " (every run)"
-        return (head + f"; |Z(T)| median {np.median(self.final_Z_norm[ok]):.3g}"
-                f", max {np.max(self.final_Z_norm[ok]):.3g}; V(T) < V(0) in "
-                f"{int(np.sum(self.V_end[ok] < self.V0[ok]))} runs")
+            text = head + " (every run)"
+        else:
+            text = (head + f"; |Z(T)| median {np.median(self.final_Z_norm[ok]):.3g}"
+                    f", max {np.max(self.final_Z_norm[ok]):.3g}; V(T) < V(0) in "
+                    f"{int(np.sum(self.V_end[ok] < self.V0[ok]))} runs")
+        if self.unphysical.any():
+            text += ("; estimates left the physical region (a mass or inertia below zero) "
+                     f"in {int(self.unphysical.sum())} runs: {PROJECTION_HINT}")
+        return text
 
     def to_json(self) -> dict:
         """The numbers :meth:`save` writes (NaN, the diverged runs, as ``null``)."""
@@ -182,7 +190,8 @@ class _Bound:
 def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
     """The runs ``(q0, theta, seed)`` of one group, side by side; one row per run.
 
-    Columns: |Z(T)|, max |τ|, V(0), V(T), diverged (1.0/0.0). Each run is the same discrete
+    Columns: |Z(T)|, max |τ|, V(0), V(T), diverged (1.0/0.0), an estimate that must be
+    positive went below zero (1.0/0.0). Each run is the same discrete
     map as ``pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed)`` (same compiled chunk,
     same disturbance), so the numbers agree with it to rounding.
     """
@@ -209,6 +218,8 @@ def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
                    (xout, yout))
     max_tau = np.zeros(R)
     bad = np.zeros(R, dtype=bool)
+    th_cols = slice(n + m, n + m + pt)
+    th_min = x[:, th_cols].copy()
     for c in range(nchunks):
         valid = min(K, N - c * K)
         tin[:] = tk[c * K:(c + 1) * K]
@@ -220,6 +231,7 @@ def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
         if c == 0:
             V0 = yout[:, 0, -1].copy()
         np.maximum(max_tau, np.abs(yout[:, :valid, tau_cols]).max(axis=(1, 2)), out=max_tau)
+        np.minimum(th_min, xs[:, :, th_cols].min(axis=1), out=th_min)
         x[:] = xout[:, valid - 1]
     # y at t = T (Z, τ and V of the final state), as simulate's last row
     y_end = np.empty((R, ny))
@@ -228,8 +240,10 @@ def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
                    (np.empty((R, nx)), y_end))
     final.run()
     np.maximum(max_tau, np.abs(y_end[:, tau_cols]).max(axis=1), out=max_tau)
+    positive = np.array(pkg.metadata.get("theta_positive", [False] * pt), dtype=bool)
+    unphysical = (th_min[:, positive] < 0).any(axis=1) if pt else np.zeros(R, dtype=bool)
     out = np.column_stack([np.linalg.norm(y_end[:, :n], axis=1), max_tau, V0, y_end[:, -1],
-                           bad.astype(float)])
+                           bad.astype(float), unphysical.astype(float)])
     out[bad, :4] = np.nan
     return out
 
@@ -292,7 +306,8 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float =
             executor.shutdown()
     secs = time.perf_counter() - t0
     return SweepResult(final_Z_norm=rows[:, 0], max_tau=rows[:, 1], V0=rows[:, 2],
-                       V_end=rows[:, 3], diverged=rows[:, 4] > 0, seconds=secs,
+                       V_end=rows[:, 3], diverged=rows[:, 4] > 0,
+                       unphysical=rows[:, 5] > 0, seconds=secs,
                        runs_per_second=runs / secs, workers=nworkers,
                        meta={"T": T, "dt": dt, "runs": runs, "seed": seed,
                              "executor": type(executor).__name__, "batch": bsize})
