@@ -61,12 +61,31 @@ def cmd_generate(args) -> int:
 
 
 def cmd_verify(args) -> int:
+    import dataclasses
+
     import codegen
 
-    d = codegen.derive(args.spec, chained=args.chained, strict=False,
-                       progress=_progress(args.quiet), time_limit=args.time_limit)
+    say = _progress(args.quiet)
+    d = codegen.derive(args.spec, chained=args.chained, strict=False, progress=say,
+                       time_limit=args.time_limit)
+    if d.ok:  # the closed loop exists only when the derivation holds
+        d = dataclasses.replace(d, checks=d.checks + _closed_loop_checks(d, say))
     print(d.report())
     return 0 if d.ok else 1
+
+
+def _closed_loop_checks(d, say) -> tuple:
+    """The step-size check and the short closed-loop run (codegen.stepsize), on the
+    law's CasADi functions in the VM (no compiler needed)."""
+    from codegen.control_law import control_law
+    from codegen.stepsize import step_checks
+    from codegen.to_casadi import build_casadi
+
+    say("control law (23)-(33)")
+    law = control_law(d)
+    cm = build_casadi(law, d.spec.name)
+    say("step size and closed-loop run")
+    return step_checks(d, law, cm)
 
 
 def cmd_show(args) -> int:
