@@ -117,8 +117,19 @@ def _chunked(step: ca.Function, name: str, K: int) -> ca.Function:
 
 
 def metadata(d: Derivation, law: ControlLaw, cm: CasadiModel) -> dict:
-    """The ``metadata`` dict of the generated package (JSON-serializable)."""
+    """The ``metadata`` dict of the generated package (JSON-serializable).
+
+    ``step_size`` holds the safe and suggested dt of :mod:`codegen.stepsize` (None when the
+    closed loop could not be linearised), which ``simulate`` warns about; ``state_names``
+    name the entries of the closed-loop state x = [q, v, theta_hat, e_w].
+    """
+    from .stepsize import estimate_step_size, state_names
+
     spec = d.spec
+    try:
+        step_size = estimate_step_size(d, law, cm).as_metadata()
+    except (ValueError, RuntimeError, ArithmeticError):
+        step_size = None
     return {
         "name": spec.name,
         "summary": spec.summary,
@@ -152,6 +163,8 @@ def metadata(d: Derivation, law: ControlLaw, cm: CasadiModel) -> dict:
             "disturbance": spec.simulation.disturbance, "hold": spec.simulation.hold,
             "seed": spec.simulation.seed,
         },
+        "step_size": step_size,
+        "state_names": state_names(d),
         "chunk": None,
         "spec_source": Path(spec.source).name,
         "spec_sha256": spec.sha256,

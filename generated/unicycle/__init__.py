@@ -450,6 +450,42 @@ def _steps(T, dt, max_bytes):
     return N
 
 
+def _safe_step(sampled):
+    """(safe dt, suggested dt) of metadata["step_size"] for RK4 or the sampled controller,
+    or None when the generator could not estimate them."""
+    st = metadata.get("step_size")
+    if not st:
+        return None
+    kind = "sampled" if sampled else "rk4"
+    return st[kind], st[f"suggested_{kind}"]
+
+
+def _warn_step(dt, sampled):
+    """One warning line when dt exceeds the safe step of the spec's closed loop."""
+    safe = _safe_step(sampled)
+    if safe is not None and dt > safe[0]:
+        what = "sampled-controller" if sampled else "RK4"
+        _warnings.warn(f"{_NAME}: dt = {dt:g} s exceeds the safe {what} step {safe[0]:g} s "
+                       f"(fastest closed-loop rate {metadata['step_size']['fastest_rate']:g} "
+                       "1/s with the spec's gains; see nhcodegen verify): V may rise or the "
+                       f"loop diverge; use dt <= {safe[1]:g}", stacklevel=3)
+
+
+def _divergence(t, x, dt, sampled):
+    """The SimulationError text: time, every state by name, dt and the suggested dt."""
+    state = ", ".join(f"{nm}={val:.4g}" for nm, val in zip(metadata["state_names"], x))
+    safe = _safe_step(sampled)
+    if safe is None:
+        advice = f"suggested dt = {dt / 10:.3g} (no safe step estimated)"
+    elif dt > safe[0]:
+        advice = f"suggested dt = {safe[1]:g} (the safe step is {safe[0]:g} s)"
+    else:
+        advice = (f"suggested dt = {dt / 10:.3g}: dt is within the safe step {safe[0]:g} s "
+                  "of the spec's gains, so check p, theta and the initial state too")
+    return (f"{_NAME}: the closed loop diverged at t = {t:.4g} s: state {state}; "
+            f"dt = {dt:g} s, {advice}")
+
+
 def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper", seed=None,
              p=None, sampled=False, theta_hat0=None, Z0=None, max_bytes=None):
     """Closed loop with fixed-step RK4, in compiled chunks (metadata['chunk'] steps).
@@ -474,6 +510,7 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
         _warnings.warn(f"{_NAME}: T = {T:g} is not a multiple of dt = {dt:g}: simulating "
                        f"T = {N * dt:.12g} ({N} steps)", stacklevel=2)
     pv = params(p)
+    _warn_step(dt, sampled)
     if q0 is None:
         if Z0 is None and sim["Z0"] is not None:
             Z0 = sim["Z0"]
@@ -515,9 +552,7 @@ def simulate(q0=None, v0=None, T=None, dt=None, theta=None, disturbance="paper",
             bad = ~((xs.max(axis=1) <= 1e8) & (xs.min(axis=1) >= -1e8))
             i = int(_np.argmax(bad))
             if c * K + i < N:
-                state = _np.array2string(xs[i], precision=4, max_line_width=10**6)
-                raise SimulationError(f"{_NAME}: the closed loop diverged at t = "
-                                      f"{tk[c * K + i + 1]:.4g} s: state {state}")
+                raise SimulationError(_divergence(tk[c * K + i + 1], xs[i], dt, sampled))
     X = X[:N + 1]
     Y = Y[:N + 1]
     _, Y[N] = [_np.asarray(a).reshape(-1) for a in
