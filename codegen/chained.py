@@ -10,11 +10,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import sympy as sp
 
 from .errors import PropertyError, SpecError
 from .reduction import Check, Reduced
-from .symbolic import simp, simp_matrix, zero_test
+from .symbolic import (
+    RankSet,
+    expand_multiples,
+    node_count,
+    simp,
+    simp_matrix,
+    trig_normal,
+    vanishes_at,
+    zero_test,
+)
 
 
 @dataclass(frozen=True)
@@ -32,6 +42,151 @@ class ChainedForm:
     h1: sp.Expr | None
     h2: sp.Expr | None
     checks: tuple[Check, ...]
+    #: the target q* (T1(q*) = 0, the origin Z = 0 the controller drives to), or None
+    target: Target | None = None
+
+
+@dataclass(frozen=True)
+class Target:
+    """The configuration q* with T1(q*) = 0 (Z = Ψ T1 = 0: where the controller drives the
+    robot), ``exact`` or found numerically, and ``how``."""
+
+    q: dict
+    exact: bool
+    how: str
+
+    def text(self, q: tuple[sp.Symbol, ...]) -> str:
+        """``(x, y, theta) = (d, 0, 0)``"""
+        names = ", ".join(str(s) for s in q)
+        vals = ", ".join(sp.sstr(self.q[s]) if self.exact else f"{float(self.q[s]):.6g}"
+                         for s in q)
+        return f"({names}) = ({vals})"
+
+
+def find_target(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, ...],
+                values: dict) -> Target | None:
+    """q* with T1(q*) = 0, the target of the controller (Z = Ψ T1(q) = 0, eq. 14).
+
+    q = 0 when T1(0) = 0 (exact); else by elimination: an equation with a single unknown
+    in which it enters linearly is solved for it, and when none is left the first
+    remaining angle is set to 0 (the target heading); the result is checked exactly,
+    T1(q*) = 0. Failing that, Newton's method from q = 0 with the parameters at
+    ``values`` (numeric). None if that does not converge either.
+    """
+    zero = {s: sp.Integer(0) for s in q}
+    if all(simp(x.subs(zero)) == 0 for x in X):
+        return Target(zero, True, "exact, T1(0) = 0")
+    sol = _eliminate(X, q, angles)
+    if sol is not None and all(simp(x.subs(sol)) == 0 for x in X):
+        return Target(sol, True, "exact, T1(q*) = 0 solved by elimination")
+    Xv = X.subs(values)
+    if Xv.free_symbols - set(q):
+        return None
+    f = sp.lambdify(q, Xv, "numpy")
+    jac = sp.lambdify(q, Xv.jacobian(q), "numpy")
+    z = np.zeros(len(q))
+    for _ in range(100):
+        with np.errstate(all="ignore"):
+            r = np.array(f(*z), dtype=float).reshape(-1)
+            if not np.all(np.isfinite(r)):
+                return None
+            if np.linalg.norm(r) < 1e-12:
+                return Target({s: sp.Float(z[i]) for i, s in enumerate(q)}, False,
+                              "numeric, Newton's method from q = 0 at the parameters' values")
+            try:
+                z = z - np.linalg.solve(np.array(jac(*z), dtype=float), r)
+            except np.linalg.LinAlgError:
+                return None
+    return None
+
+
+def _eliminate(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, ...]
+               ) -> dict | None:
+    """Solve T1(q) = 0 by elimination (see :func:`find_target`), or None."""
+    eqs = list(X)
+    unknown = list(q)
+    sol: dict = {}
+    while unknown:
+        eqs = [e for e in (simp(e.subs(sol)) for e in eqs) if e != 0]
+        if any(e.is_number for e in eqs):
+            return None  # a contradiction: a non-zero constant must vanish
+        hit = None
+        for e in eqs:
+            present = [u for u in unknown if e.has(u)]
+            if len(present) == 1:
+                c = simp(sp.diff(e, present[0]))
+                if c != 0 and not c.has(present[0]):
+                    hit = (present[0], simp(-(e - c * present[0]) / c))
+                    break
+        if hit is None:
+            a = next((u for u in unknown if u in angles), None)
+            if a is None:
+                return None
+            hit = (a, sp.Integer(0))
+        sol = {k: v.subs(hit[0], hit[1]) for k, v in sol.items()}
+        sol[hit[0]] = hit[1]
+        unknown.remove(hit[0])
+    return {s: simp(sol[s]) for s in q}
+
+
+def target_check(red: Reduced, X: sp.Matrix, domain: list[sp.Expr]
+                 ) -> tuple[Check, Target | None]:
+    """The target q* (:func:`find_target`) must lie inside every domain: the transform's
+    (T1 a change of coordinates, T2 invertible: eqs. 8-11), rank S = m (eq. 3) and
+    rank B1 = m (eq. 7; B3 = T2ᵀ B1 then has full rank, B3⁺ of eq. 31 exists).
+
+    The check lists the domains; it fails, naming the set, when q* lies outside one.
+    """
+    spec = red.spec
+    q = red.q
+    m = red.S.cols
+    values = {s: v for s, v in spec.known}
+    values.update({p.symbol: p.true for p in spec.unknown})
+    tgt = find_target(X, q, spec.angles, values)
+    parts = ["T1, T2 valid " + (("where " + ", ".join(f"{sp.sstr(d)} != 0" for d in domain))
+                                if domain else "everywhere")]
+    for name, rs in (("S", red.S_rank), ("B1", red.B1_rank)):
+        parts.append(f"rank {name} = {m} " + (f"except where {rs.describe()}" if rs.pieces
+                                             else "everywhere")
+                     + ("; " + name + " undefined where "
+                        + ", ".join(f"{sp.sstr(f)} = 0" for f in rs.undefined)
+                        if rs.undefined else ""))
+    listing = "domain: " + "; ".join(parts)
+    if tgt is None:
+        return Check("target inside the domain", False, "not established",
+                     "no q with T1(q) = 0 found (elimination, then Newton's method from "
+                     f"q = 0); {listing}"), None
+    at = tgt.q
+    bad = []
+    out = [d for d in domain if vanishes_at(d, at, values)]
+    if out:
+        bad.append("outside the transform's domain (" + ", ".join(f"{sp.sstr(d)} = 0"
+                                                                   for d in out) + ")")
+    for name, rs in (("S", red.S_rank), ("B1", red.B1_rank)):
+        hit = rs.hits(at, values)
+        if hit is None:
+            continue
+        if hit in [(f,) for f in rs.undefined]:
+            bad.append(f"where {name} is undefined ({sp.sstr(hit[0])} = 0)")
+        else:
+            bad.append(f"where rank {name} < {m} ("
+                       + " and ".join(f"{sp.sstr(f)} = 0" for f in hit) + ")")
+    how = ("exact" if tgt.exact else "numeric") + f" at the target q*: {tgt.text(q)}"
+    if bad:
+        return Check("target inside the domain", False, how,
+                     f"the target {tgt.text(q)}, where T1 = 0, lies " + " and ".join(bad)
+                     + f"; {listing}"), tgt
+    return Check("target inside the domain", True, how, listing), tgt
+
+
+def full_domain(domain: list[sp.Expr], *sets: RankSet) -> list[sp.Expr]:
+    """The transform's domain and the sets where S or B1 lose rank or are undefined:
+    every expression that must not vanish for the controller to be defined."""
+    extra: list[sp.Expr] = []
+    for rs in sets:
+        extra += list(rs.domain())
+    return domain + [e for e in _unique_factors(extra)
+                     if not any(simp(e - g) == 0 or simp(e + g) == 0 for g in domain)]
 
 
 def lie(h: sp.Expr, f: sp.Matrix, q: tuple[sp.Symbol, ...]) -> sp.Expr:
@@ -157,18 +312,27 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     checks.append(Check("chained form exact (X' = chained field)", True, res.how,
                         ("valid where " + ", ".join(f"{sp.sstr(d)} != 0" for d in domain))
                         if domain else "valid everywhere"))
+    check, target = target_check(red, X, domain)
+    checks.append(check)
+    domain = full_domain(domain, red.S_rank, red.B1_rank)
     return ChainedForm(reduced=red, X=X, T2=T2, T2inv=A, u=u, chains=tuple(chains),
                        domain=tuple(domain), method=method, h1=h1, h2=h2,
-                       checks=tuple(checks))
+                       checks=tuple(checks), target=target)
 
 
 def _unique_factors(exprs: list[sp.Expr]) -> list[sp.Expr]:
-    """Distinct non-constant factors of the expressions that must not vanish."""
+    """Distinct non-constant factors of the expressions that must not vanish.
+
+    Factoring treats sin a and cos a as independent, so a factor can hide another one
+    (-(x sin - y cos)^2 comes out as x^2 cos^2 - x^2 + ...): a factor that another
+    factor divides exactly (the exact quotient of :func:`simp` has a constant
+    denominator) is replaced by the quotient.
+    """
     out: list[sp.Expr] = []
     for e in exprs:
         # a rational function (det = -1/cos(phi)) is singular where its numerator vanishes
         # and undefined where its denominator does: both factors bound the domain
-        num, den = sp.fraction(sp.together(e))
+        num, den = sp.fraction(sp.together(expand_multiples(e)))
         factors = []
         for part in (num, den):
             try:
@@ -181,4 +345,23 @@ def _unique_factors(exprs: list[sp.Expr]) -> list[sp.Expr]:
                 continue
             if not any(simp(f - g) == 0 or simp(f + g) == 0 for g in out):
                 out.append(f)
+    # a factor that a smaller one divides: keep the quotient (f != 0 iff g, r != 0)
+    for _ in range(4):
+        changed = False
+        for i, f in enumerate(out):
+            for g in out:
+                if g is f or node_count(g) >= node_count(f):
+                    continue
+                r = trig_normal(f / g)  # exact cancellation (simp may keep f / g)
+                if r is not None and sp.fraction(sp.together(r))[1].is_number:
+                    rest = [h for h in out if h is not f]
+                    keep = not (r.is_number or r.is_positive or any(
+                        simp(r - h) == 0 or simp(r + h) == 0 for h in rest))
+                    out = out[:i] + ([r] if keep else []) + out[i + 1:]
+                    changed = True
+                    break
+            if changed:
+                break
+        if not changed:
+            break
     return out

@@ -290,7 +290,12 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
                          "numeric at simulation.q0",
                          "" if not bad else "simulation.q0 = " + str(list(q0)) + " makes "
                          + ", ".join(f"{sp.sstr(b)} = 0" for b in bad)))
+    # B3 = T2^T B1 (eqs. 12, 21): exactly singular where rank B1 < m, T2 being invertible
+    # on the domain; the exact set is the one of the check "rank B1 = m"
+    b1 = ch.reduced.B1_rank
     out.append(Check("B3 B3^T invertible", worst_b > 1e-12,
-                     f"numeric at {len(pts)} random points",
-                     "" if worst_b > 1e-12 else f"singular at {bad_b}: B3 = {sp.sstr(sk.B3)}"))
+                     "exact (B3 = T2^T B1, T2 invertible on the domain, rank B1 = m off its "
+                     f"exact set); numeric at {len(pts)} random points",
+                     (f"singular at {bad_b}: B3 = {sp.sstr(sk.B3)}" if worst_b <= 1e-12 else
+                      f"singular where {b1.describe()} (rank B1 < m)" if b1.pieces else "")))
     return tuple(out)

@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from itertools import combinations
 
 import numpy as np
 import sympy as sp
 
 from .errors import PropertyError
 from .spec import ModelSpec
-from .symbolic import sample_points, simp, simp_matrix, zero_test
+from .symbolic import (
+    RankSet,
+    expand_multiples,
+    nonvanishing,
+    rank_deficient_set,
+    sample_points,
+    simp,
+    simp_matrix,
+    zero_test,
+)
 
 
 @dataclass(frozen=True)
@@ -40,6 +50,11 @@ class Reduced:
     G1: sp.Matrix
     B1: sp.Matrix
     checks: tuple[Check, ...]
+    #: where rank S < m and where rank B1 < m, exactly (``RankSet``: maximal minors)
+    S_rank: RankSet = field(default_factory=lambda: RankSet(0, ()))
+    B1_rank: RankSet = field(default_factory=lambda: RankSet(0, ()))
+    #: what the columns of S mean when S was computed from J (:func:`choose_basis`)
+    S_meaning: tuple[str, ...] = ()
 
 
 def christoffel_C(M: sp.Matrix, q: tuple[sp.Symbol, ...], qdot: tuple[sp.Symbol, ...]) -> sp.Matrix:
@@ -63,8 +78,9 @@ def _sin_cos(e: sp.Expr) -> sp.Expr:
             .replace(sp.csc, lambda a: 1 / sp.sin(a)))
 
 
-def null_space_basis(J: sp.Matrix) -> sp.Matrix:
-    """A basis S of the null space of J with denominators cleared (eq. 3).
+def rref_basis(J: sp.Matrix) -> sp.Matrix:
+    """sympy's null-space basis of J (pivots of the row echelon form), denominators
+    cleared: the basis before :func:`choose_basis`, kept for a J with dependent rows.
 
     tan/cot/sec/csc are rewritten in sin and cos first, so that their denominators are
     cleared too (the knife edge would otherwise get s1 = (1, tan(phi), 0)).
@@ -75,6 +91,211 @@ def null_space_basis(J: sp.Matrix) -> sp.Matrix:
         den = sp.lcm([sp.fraction(e)[1] for e in vec])
         cols.append(simp_matrix((vec * den).applyfunc(sp.cancel)))
     return sp.Matrix.hstack(*cols)
+
+
+@dataclass(frozen=True)
+class Basis:
+    """A null-space basis S of J (eq. 3), what its columns mean, and where it loses rank.
+
+    ``meaning[k]`` says what v_{k+1} is: ``"speed of a point"`` (the angles fixed),
+    ``"rate of theta"`` (theta turns, the other angles fixed, the points moving as little
+    as possible), or ``"pivot on x, y"`` (the textbook construction).
+    """
+
+    S: sp.Matrix
+    meaning: tuple[str, ...]
+    rank_set: RankSet
+    candidates: int
+
+
+#: at most this many candidate bases get their exact rank set computed
+MAX_BASES = 30
+
+
+def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
+                 angles: tuple[sp.Symbol, ...] = ()) -> Basis:
+    """A basis S(q) of the null space of J(q) (J S = 0, eq. 3), of full rank wherever
+    possible.
+
+    The textbook basis (pivot columns of J, denominators cleared) can lose rank where
+    the pivot vanishes although J does not: for J = [sin, -cos, d] (the centre of mass
+    ahead of the axle) it is [[cos, -d], [sin, 0], [0, sin]], of rank 1 at theta = 0.
+    Candidate columns, in this order of preference:
+
+    1. speed of a point: null vectors of J with every angle rate 0 (a basis of the null
+       space of J restricted to the non-angle coordinates, itself chosen by this function);
+    2. rate of an angle a: entry a equal to 1, the other angles 0, the other coordinates
+       the least-norm solution of J w = 0 (for J = [sin, -cos, d]: (-d sin, d cos, 1), the
+       turn about the axle point); for a coordinate that J does not involve, e_a;
+    3. the pivot columns of every choice of k pivot coordinates of J (k x n).
+
+    Each column is cleared of denominators and divided by the gcd of its entries, then
+    scaled to a unit angle entry (a rate of that angle) or else to a unit-length motion of
+    the non-angle coordinates (a speed of a point), when that factor never vanishes. The
+    chosen columns are ordered speeds of points first (v1 the forward speed, as in the
+    paper), then in order of preference. Combinations of m = n - k columns are taken in order of
+    preference; the first whose exact rank set (:func:`rank_deficient_set`: the common
+    zeros of its maximal minors) is empty wins, else the first with the smallest set
+    found among :data:`MAX_BASES`. Deterministic: no random choice, no ``simplify``.
+    Angles are the declared ``angles`` plus every coordinate inside a trig argument of J.
+    """
+    n, k = J.cols, J.rows
+    q = tuple(q) if q is not None else tuple(sp.Dummy(f"q{i + 1}") for i in range(n))
+    Js = simp_matrix(J)
+    in_trig = {s for a in Js.atoms(sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc)
+               for s in a.args[0].free_symbols}
+    ang = [i for i, s in enumerate(q) if s in angles or s in in_trig]
+    pos = [i for i in range(n) if i not in ang]
+    pivots = []
+    for P in combinations(range(n), k):
+        det = simp(Js.extract(list(range(k)), list(P)).det(method="berkowitz"))
+        if det != 0:
+            pivots.append((P, det))
+    m = n - k
+    if not pivots or m < 1:  # dependent rows (or nothing free): sympy's echelon form
+        S = rref_basis(J)
+        return Basis(S, tuple("pivot" for _ in range(S.cols)), rank_deficient_set(S), 1)
+
+    cands: list[tuple[tuple[sp.Expr, ...], str]] = []
+
+    def add(vec: list[sp.Expr], meaning: str, lead: int | None) -> None:
+        out = _normalise(vec, lead, pos)
+        if out is None:
+            return
+        w, kind = out
+        if kind == "point":
+            meaning = "speed of a point"
+        elif kind == "rate" and lead is not None:
+            meaning = f"rate of {q[lead]}"
+        neg = tuple(-e for e in w)
+        if all(w != c and neg != c for c, _ in cands):
+            cands.append((w, meaning))
+
+    # 1. speed of a point
+    Jp = Js.extract(list(range(k)), pos)
+    p_full = any(set(P) <= set(pos) for P, _ in pivots)  # Jp has full row rank k
+    if ang and len(pos) > k and p_full:  # (no angles: the pivot columns below are it)
+        sub = choose_basis(Jp, tuple(q[i] for i in pos), ())
+        for c in range(sub.S.cols):
+            vec = [sp.Integer(0)] * n
+            for r, i in enumerate(pos):
+                vec[i] = sub.S[r, c]
+            add(vec, "speed of a point", None)
+    # 2. rate of an angle (the angles J involves), then of the coordinates it does not
+    free = [i for i in range(n) if all(Js[r, i] == 0 for r in range(k))]
+    for a in ang:
+        if a in free:
+            continue
+        w_pos = _least_norm(Jp, -Js[:, a]) if p_full else None
+        if w_pos is None:
+            continue
+        vec = [sp.Integer(0)] * n
+        vec[a] = sp.Integer(1)
+        for r, i in enumerate(pos):
+            vec[i] = w_pos[r]
+        add(vec, f"rate of {q[a]} (scaled)", a)
+    for i in free:
+        vec = [sp.Integer(0)] * n
+        vec[i] = sp.Integer(1)
+        add(vec, f"rate of {q[i]}", i)
+    # 3. pivot columns
+    for P, det in pivots:
+        JP = Js.extract(list(range(k)), list(P))
+        adj = JP.adjugate()
+        for f in range(n):
+            if f in P:
+                continue
+            vec = [sp.Integer(0)] * n
+            vec[f] = det
+            wP = -adj * Js[:, f]
+            for r, i in enumerate(P):
+                vec[i] = wP[r]
+            add(vec, "pivot on " + ", ".join(str(q[i]) for i in P), f)
+
+    syms = sorted({s for c, _ in cands for e in c for s in e.free_symbols},
+                  key=lambda s: s.name)
+    pts = sample_points(syms or [sp.Symbol("_")], n=3, seed=11)
+    fcols = [sp.lambdify(syms, list(c), "numpy") for c, _ in cands]
+    vals = [[np.array([complex(v) for v in np.broadcast_arrays(*f(*[pt[s] for s in syms]))],
+                      dtype=complex) for pt in pts] for f in fcols]
+    best = None
+    tried = 0
+    for combo in combinations(range(len(cands)), m):
+        if not all(np.linalg.matrix_rank(np.column_stack([vals[c][j] for c in combo]),
+                                         tol=1e-9) == m for j in range(len(pts))):
+            continue
+        # the speeds of points first (v1 = forward speed, as in the paper), then the rest
+        combo = tuple(sorted(combo, key=lambda c: (cands[c][1] != "speed of a point", c)))
+        S = sp.Matrix([[cands[c][0][i] for c in combo] for i in range(n)])
+        rs = rank_deficient_set(S)
+        tried += 1
+        key = (not rs.empty, bool(rs.undefined), len(rs.pieces))
+        if best is None or key < best[0]:
+            best = (key, S, tuple(cands[c][1] for c in combo), rs)
+        if key == (False, False, 0) or tried >= MAX_BASES:
+            break
+    if best is None:  # cannot happen for J of full row rank: the pivot columns qualify
+        S = rref_basis(J)
+        return Basis(S, tuple("pivot" for _ in range(S.cols)), rank_deficient_set(S), 1)
+    return Basis(best[1], best[2], best[3], len(cands))
+
+
+def _least_norm(Jp: sp.Matrix, b: sp.Matrix) -> sp.Matrix | None:
+    """The least-norm solution w of Jp w = b (Jp of full row rank), or None."""
+    k, p = Jp.shape
+    if p == 0 or p < k:
+        return None
+    if p == k:
+        det = simp(Jp.det(method="berkowitz"))
+        return None if det == 0 else (Jp.adjugate() * b) / det
+    G = simp_matrix(Jp * Jp.T)
+    det = simp(G.det(method="berkowitz"))
+    if det == 0:
+        return None
+    return Jp.T * (G.adjugate() * b) / det
+
+
+def _normalise(vec: list[sp.Expr], lead: int | None, point: list[int]
+               ) -> tuple[tuple[sp.Expr, ...], str] | None:
+    """A candidate column in its plainest form (see :func:`choose_basis`) and what it
+    means now (``"rate"``, ``"point"`` or ``""``), or None if it is 0.
+
+    Denominators are cleared (they vanish where the column is undefined) and the gcd of
+    the entries taken out (it vanishes where the column does); then the column is divided
+    by its ``lead`` entry (a rate of that angle), or else by the length of its ``point``
+    part (a speed of a point), when that factor provably never vanishes. The lead entry,
+    else the first non-zero entry, gets a positive sign.
+    """
+    es = [sp.together(expand_multiples(_sin_cos(sp.sympify(e)))) for e in vec]
+    if all(e == 0 for e in es):
+        return None
+    nums, dens = zip(*(sp.fraction(e) for e in es), strict=True)
+    D = sp.lcm_list(list(dens))
+    w = [sp.cancel(nu * D / de) for nu, de in zip(nums, dens, strict=True)]
+    g = sp.gcd_list([e for e in w if e != 0])
+    if g != 0 and g != 1:
+        w = [sp.cancel(e / g) for e in w]
+    scale, kind = None, ""
+    if lead is not None and w[lead] != 0 and nonvanishing(w[lead]):
+        scale, kind = w[lead], "rate"
+    elif point and any(w[i] != 0 for i in point):
+        r = sp.sqrt(simp(sp.Add(*(w[i] ** 2 for i in point))))
+        if not any(isinstance(x, sp.Abs) or (x.is_Pow and not x.exp.is_Integer)
+                   for x in sp.preorder_traversal(r)) and nonvanishing(r):
+            scale, kind = r, "point"
+    if scale is not None and scale != 1:
+        w = [e / scale for e in w]
+    w = [simp(e) for e in w]
+    ref = w[lead] if lead is not None and w[lead] != 0 else next(e for e in w if e != 0)
+    if ref.could_extract_minus_sign():
+        w = [-e for e in w]
+    return tuple(w), kind
+
+
+def null_space_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
+                     angles: tuple[sp.Symbol, ...] = ()) -> sp.Matrix:
+    """A basis S of the null space of J (eq. 3): :func:`choose_basis`'s."""
+    return choose_basis(J, q, angles).S
 
 
 def time_derivative(A: sp.Matrix, q: tuple[sp.Symbol, ...], qdot: sp.Matrix) -> sp.Matrix:
@@ -112,18 +333,22 @@ def reduce_dynamics(spec: ModelSpec) -> Reduced:
     checks.append(Check("M symmetric", True, sym.how))
     _check_pd(spec, spec.M, "M positive definite", "dynamics.M", checks)
 
+    basis = None
     if spec.S is not None:
         S = spec.S
     else:
         assert spec.J is not None
-        S = null_space_basis(spec.J)
+        basis = choose_basis(spec.J, q, spec.angles)
+        S = basis.S
     m = S.cols
     v = tuple(sp.Symbol(f"v{i + 1}", real=True) for i in range(m))
     pts = sample_points(sorted(S.free_symbols, key=lambda s: s.name) or [q[0]], seed=3)
     if generic_rank(S, pts) < m:
         raise PropertyError(src, "rank S = m", f"S = {S.tolist()} has rank < {m}",
                             key="constraints.S")
-    checks.append(Check("rank S = m", True, "numeric at random points", f"m = {m}"))
+    S_rank = basis.rank_set if basis is not None else rank_deficient_set(S)
+    checks.append(Check("rank S = m", True, "exact (maximal minors of S)",
+                        _rank_detail(S_rank, "S", m, spec, basis)))
     if spec.J is not None:
         js = zero_test(spec.J * S)
         if not js.ok:
@@ -151,9 +376,33 @@ def reduce_dynamics(spec: ModelSpec) -> Reduced:
             src, "rank B1 = m",
             f"B1 = S^T B = {sp.sstr(B1)} has rank {rk} < m = {m}: the inputs cannot act on "
             "every velocity (is B misprinted? see docs/errata.md item 1)", key="dynamics.B")
-    checks.append(Check("rank B1 = m", True, "numeric at random points", f"rank {rk}"))
+    B1_rank = rank_deficient_set(B1)
+    how = ("exact (det B1)" if B1.rows == B1.cols else
+           "exact (maximal minors of B1: det(B1 B1^T) is the sum of their squares)")
+    checks.append(Check("rank B1 = m", True, how, _rank_detail(B1_rank, "B1", m)))
     return Reduced(spec=spec, q=q, v=v, S=S, M=spec.M, C=C, G=spec.G, B=spec.B,
-                   qdot=qdot_v, M1=M1, C1=C1, G1=G1, B1=B1, checks=tuple(checks))
+                   qdot=qdot_v, M1=M1, C1=C1, G1=G1, B1=B1, checks=tuple(checks),
+                   S_rank=S_rank, B1_rank=B1_rank,
+                   S_meaning=basis.meaning if basis is not None else ())
+
+
+def _rank_detail(rs: RankSet, name: str, m: int, spec: ModelSpec | None = None,
+                 basis: Basis | None = None) -> str:
+    """``rank 2 everywhere`` / ``rank 2 except where sin(theta) = 0``, plus where the
+    matrix is undefined and, for S, where it came from."""
+    out = f"rank {m} " + ("everywhere" if rs.empty else f"except where {rs.describe()}")
+    if rs.undefined:
+        out += f"; {name} undefined where " + ", ".join(f"{sp.sstr(f)} = 0"
+                                                       for f in rs.undefined)
+    if basis is not None:
+        out += "; S from J: " + ", ".join(f"v{i + 1} {mm}"
+                                          for i, mm in enumerate(basis.meaning))
+    elif spec is not None and spec.J is not None and rs.pieces:
+        alt = choose_basis(spec.J, spec.q, spec.angles)
+        if alt.rank_set.empty and not alt.rank_set.undefined:
+            out += (f"; the basis {sp.sstr(alt.S.tolist())} of J's null space has rank {m} "
+                    "everywhere (leave S out of the spec to use it)")
+    return out
 
 
 def _check_pd(spec: ModelSpec, M: sp.Matrix, name: str, key: str, checks: list[Check]) -> None:
@@ -179,5 +428,5 @@ def _check_pd(spec: ModelSpec, M: sp.Matrix, name: str, key: str, checks: list[C
     checks.append(Check(name, True, "numeric at random points (true and estimated θ)"))
 
 
-__all__ = ["Check", "Reduced", "reduce_dynamics", "christoffel_C", "null_space_basis",
-           "time_derivative", "simp"]
+__all__ = ["Basis", "Check", "Reduced", "reduce_dynamics", "christoffel_C", "choose_basis",
+           "null_space_basis", "rref_basis", "time_derivative", "simp"]
