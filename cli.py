@@ -64,26 +64,29 @@ def cmd_verify(args) -> int:
     import dataclasses
 
     import codegen
+    from codegen.derive import current_time_limit
 
     say = _progress(args.quiet)
+    seconds = current_time_limit() if args.time_limit is None else args.time_limit
+    t_end = time.monotonic() + seconds
     d = codegen.derive(args.spec, chained=args.chained, strict=False, progress=say,
                        time_limit=args.time_limit)
     if d.ok:  # the closed loop exists only when the derivation holds
-        d = dataclasses.replace(d, checks=d.checks + _closed_loop_checks(d, say))
+        extra = _closed_loop_checks(d, say, seconds, max(t_end - time.monotonic(), 1e-3))
+        d = dataclasses.replace(d, checks=d.checks + extra)
     print(d.report())
     return 0 if d.ok else 1
 
 
-def _closed_loop_checks(d, say) -> tuple:
+def _closed_loop_checks(d, say, seconds: float, remaining: float) -> tuple:
     """The step-size check and the short closed-loop run (codegen.stepsize), on the
-    law's CasADi functions in the VM (no compiler needed)."""
-    from codegen.control_law import control_law
+    law's CasADi functions in the VM (no compiler needed); the law is built within what
+    is left of the time budget, as in ``generate``."""
+    from codegen.emit import _law_stage
     from codegen.stepsize import step_checks
-    from codegen.to_casadi import build_casadi
 
     say("control law (23)-(33)")
-    law = control_law(d)
-    cm = build_casadi(law, d.spec.name)
+    law, cm = _law_stage(d, seconds, remaining)
     say("step size and closed-loop run")
     return step_checks(d, law, cm)
 
