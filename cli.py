@@ -264,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--T", type=float, default=30.0)
-    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     p.add_argument("--out", metavar="FILE.json")

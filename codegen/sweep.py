@@ -268,13 +268,14 @@ def draw_cases(pkg, runs: int, *, seed: int = 0, q_spread: float = 0.5,
     return cases
 
 
-def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float = 1e-3,
+def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float | None = None,
           seed: int = 0, q_spread: float = 0.5, theta_spread: float = 0.5,
           executor: Executor | None = None, workers: int | None = None,
           batch: int | None = None) -> SweepResult:
     """``runs`` disturbed closed loops with random initial states and parameter errors.
 
-    q0 = spec's initial state + U(−q_spread, q_spread) per coordinate; true θ = nominal ·
+    ``dt=None`` is the spec's ``[simulation] dt``. q0 = spec's initial state +
+    U(−q_spread, q_spread) per coordinate; true θ = nominal ·
     (1 + U(−theta_spread, theta_spread)); disturbance seed = run index + seed.
 
     The runs are cut into groups of ``batch`` (default 32, or runs / workers when that is
@@ -288,6 +289,9 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float =
     check_arguments(runs, T=T, dt=dt, seed=seed, workers=workers, batch=batch,
                     q_spread=q_spread, theta_spread=theta_spread)
     path = str(Path(package).resolve())
+    if dt is None:  # the spec's step: small inertias need less than 1 ms (verify says)
+        dt = float(_package(path).metadata["simulation"]["dt"])
+        check_horizon(T, dt)
     cases = draw_cases(_package(path), runs, seed=seed, q_spread=q_spread,
                        theta_spread=theta_spread)
     nworkers = workers or os.cpu_count() or 1

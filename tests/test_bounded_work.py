@@ -276,7 +276,7 @@ SWEEP_BAD = [
     (["--runs", "-3"], "--runs"),
     (["--dt", "0"], "--dt"),
     (["--dt", "-0.001"], "--dt"),
-    (["--T", "0.0005"], "--dt"),  # shorter than one step of 1 ms
+    (["--T", "0.0005", "--dt", "0.001"], "--dt"),  # shorter than one step
     (["--T", "-1"], "--T"),
     (["--T", "2e9", "--dt", "1"], "--T"),  # 2e9 steps
     (["--workers", "-1"], "--workers"),
