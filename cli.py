@@ -61,34 +61,19 @@ def cmd_generate(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    import dataclasses
+    from codegen.derive import report_table
+    from codegen.errors import PropertyError
+    from codegen.verify import verify
 
-    import codegen
-    from codegen.derive import current_time_limit
-
-    say = _progress(args.quiet)
-    seconds = current_time_limit() if args.time_limit is None else args.time_limit
-    t_end = time.monotonic() + seconds
-    d = codegen.derive(args.spec, chained=args.chained, strict=False, progress=say,
-                       time_limit=args.time_limit)
-    if d.ok:  # the closed loop exists only when the derivation holds
-        extra = _closed_loop_checks(d, say, seconds, max(t_end - time.monotonic(), 1e-3))
-        d = dataclasses.replace(d, checks=d.checks + extra)
+    try:
+        d = verify(args.spec, chained=args.chained, progress=_progress(args.quiet),
+                   time_limit=args.time_limit)
+    except PropertyError as exc:
+        if exc.checks:  # the table so far, the failed row last; the error line follows
+            print(report_table(exc.checks))
+        raise
     print(d.report())
     return 0 if d.ok else 1
-
-
-def _closed_loop_checks(d, say, seconds: float, remaining: float) -> tuple:
-    """The step-size check and the short closed-loop run (codegen.stepsize), on the
-    law's CasADi functions in the VM (no compiler needed); the law is built within what
-    is left of the time budget, as in ``generate``."""
-    from codegen.emit import _law_stage
-    from codegen.stepsize import step_checks
-
-    say("control law (23)-(33)")
-    law, cm = _law_stage(d, seconds, remaining)
-    say("step size and closed-loop run")
-    return step_checks(d, law, cm)
 
 
 def cmd_show(args) -> int:

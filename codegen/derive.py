@@ -6,7 +6,7 @@ import contextlib
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextvars import ContextVar
 from dataclasses import dataclass, field
 
@@ -144,12 +144,17 @@ class Derivation:
 
     def report(self) -> str:
         """The verification table: check, result, how established."""
-        w = max(len(c.name) for c in self.checks)
-        lines = [f"{'check':<{w}}  result  how established"]
-        for c in self.checks:
-            lines.append(f"{c.name:<{w}}  {'ok' if c.ok else 'FAILED':<6}  {c.how}"
-                         + (f"  ({c.detail})" if c.detail else ""))
-        return "\n".join(lines)
+        return report_table(self.checks)
+
+
+def report_table(checks: Sequence[Check]) -> str:
+    """The verification table of ``checks``: check, result, how established (detail)."""
+    w = max([len(c.name) for c in checks] + [5])
+    lines = [f"{'check':<{w}}  result  how established"]
+    for c in checks:
+        lines.append(f"{c.name:<{w}}  {'ok' if c.ok else 'FAILED':<6}  {c.how}"
+                     + (f"  ({c.detail})" if c.detail else ""))
+    return "\n".join(lines)
 
 
 def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
@@ -177,14 +182,21 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     deadline = time.monotonic() + seconds
     timings: dict[str, float] = {}
 
+    done: list[Check] = []  # the checks of the finished stages, for a failing verify
+
     def stage(name, fn, *args, **kw):
         if time.monotonic() > deadline:  # the limit where the alarm cannot be used
             raise OverBudget(limit)
         now["stage"], now["input"] = name, args[-1]
         say(name)
         t0 = time.perf_counter()
-        out = fn(*args, **kw)
+        try:
+            out = fn(*args, **kw)
+        except PropertyError as exc:
+            exc.checks = (*done, Check(exc.prop, False, f"stage {name}", exc.detail))
+            raise
         timings[name] = time.perf_counter() - t0
+        done.extend(out if isinstance(out, tuple) else getattr(out, "checks", ()))
         return out
 
     limit = None
@@ -211,7 +223,9 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     if strict:
         for c in checks:
             if not c.ok:
-                raise PropertyError(spec.source, c.name, c.detail or c.how)
+                err = PropertyError(spec.source, c.name, c.detail or c.how)
+                err.checks = checks
+                raise err
     return d
 
 

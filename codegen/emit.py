@@ -342,7 +342,7 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     timings["derive"] = time.perf_counter() - t0
     say("control law (23)-(33)")
     t1 = time.perf_counter()
-    law, cm = _law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
+    law, cm = law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
     timings["law"] = time.perf_counter() - t1
     say("C code")
     t2 = time.perf_counter()
@@ -378,7 +378,7 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     return Generated(path=target, compiled=compiled, timings=timings)
 
 
-def _law_stage(d: Derivation, seconds: float, remaining: float
+def law_stage(d: Derivation, seconds: float, remaining: float
                ) -> tuple[ControlLaw, CasadiModel]:
     """The law (23)-(33) and its CasADi functions, within what is left of the budget."""
     stage = "control law (23)-(33)"

@@ -48,9 +48,13 @@ class ExpressionError(SpecError):
 
 
 class PropertyError(CodegenError):
-    """A derived object fails a property the pipeline requires (names the property)."""
+    """A derived object fails a property the pipeline requires (names the property).
+
+    ``checks``: the verification rows up to and including the failed one, when a
+    derivation raised it (``verify`` prints them as its table)."""
 
     exit_code = 1
+    checks: tuple = ()
 
     def __init__(self, model: str, prop: str, detail: str, *, key: str = ""):
         self.model = model

@@ -140,3 +140,18 @@ def test_debug_shows_traceback(tmp_path, flag):
     res = subprocess.run([sys.executable, str(ROOT / "cli.py"), "verify", str(bad)],
                          capture_output=True, text=True)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "name" in res.stderr
+
+
+def test_failing_verify_prints_the_table_so_far(capsys, tmp_path):
+    """A stage that cannot go on (Φ not identifiable) still shows the checks before it,
+    the failed one marked, and then the one-line error."""
+    text = (ROOT / "tests/models/rolling_wheel.toml").read_text().replace("Iw/R**2", "Iw*(R + L)")
+    spec = tmp_path / "wheel.toml"
+    spec.write_text(text)
+    code, out, err = run(capsys, "verify", str(spec), "--quiet")
+    assert code == 1
+    rows = out.strip().splitlines()
+    assert rows[0].split()[:2] == ["check", "result"]
+    assert any(r.startswith("Mdot3 - 2 C3 skew-symmetric") and " ok " in r for r in rows)
+    assert rows[-1].startswith("Phi identifiable") and "FAILED  stage regressor (22)" in rows[-1]
+    assert len(err.strip().splitlines()) == 1 and "Phi identifiable" in err

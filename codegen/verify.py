@@ -1,0 +1,39 @@
+"""Every property check of ``verify``: the derivation's, then the closed loop's.
+
+The derivation (stages (7)-(22)) establishes the model's properties; when they hold, the
+law (23)-(33) is built and its closed loop checked numerically (step size, a short run
+whose V (40) decreases, :mod:`codegen.stepsize`). The time budget covers both, as in
+:func:`codegen.emit.generate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+from .derive import Derivation, current_time_limit, derive
+from .spec import ModelSpec
+
+
+def verify(spec: ModelSpec | str, chained: str = "spec", *,
+           progress: Callable[[str], None] | None = None,
+           time_limit: float | None = None) -> Derivation:
+    """The derivation of ``spec`` with every check, closed-loop checks included.
+
+    A failed check is a row of ``d.checks`` (``d.ok`` is False); a stage that cannot go on
+    raises :class:`~codegen.errors.PropertyError` whose ``checks`` are the rows so far.
+    """
+    from .emit import law_stage
+    from .stepsize import step_checks
+
+    say = progress or (lambda _msg: None)
+    seconds = current_time_limit() if time_limit is None else time_limit
+    t_end = time.monotonic() + seconds
+    d = derive(spec, chained=chained, strict=False, progress=say, time_limit=seconds)
+    if not d.ok:  # the closed loop exists only when the derivation holds
+        return d
+    say("control law (23)-(33)")
+    law, cm = law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
+    say("step size and closed-loop run")
+    return dataclasses.replace(d, checks=d.checks + step_checks(d, law, cm))
