@@ -4,6 +4,10 @@ Two ways in: the Lie-derivative construction (10) from h1, h2 (two inputs), or a
 X = T1(q) with its chains (multi-chain systems). Either way T2 follows from T1: u1 = ẋ1 and
 u_{j+1} = ẋ_{j,nj} are linear in v, u = A(q) v, T2 = A⁻¹. The result is always verified
 symbolically: Ẋ = (∂T1/∂q) S T2 u must equal the chained vector field (8).
+
+The controller drives Z = Ψ T1(q) to 0 (eq. 14), so the target q* with T1(q*) = 0 must
+lie inside the transform's domain and off the sets where S or B1 lose rank (reduction,
+eqs. 3 and 7): :func:`target_check` finds q* and refuses it otherwise, naming the set.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from .errors import PropertyError, SpecError
 from .reduction import Check, Reduced
 from .symbolic import (
     RankSet,
+    exact_normal,
     expand_multiples,
     node_count,
     simp,
@@ -74,10 +79,10 @@ def find_target(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol,
     ``values`` (numeric). None if that does not converge either.
     """
     zero = {s: sp.Integer(0) for s in q}
-    if all(simp(x.subs(zero)) == 0 for x in X):
+    if all(exact_normal(x.subs(zero)) == 0 for x in X):
         return Target(zero, True, "exact, T1(0) = 0")
     sol = _eliminate(X, q, angles)
-    if sol is not None and all(simp(x.subs(sol)) == 0 for x in X):
+    if sol is not None and all(exact_normal(x.subs(sol)) == 0 for x in X):
         return Target(sol, True, "exact, T1(q*) = 0 solved by elimination")
     Xv = X.subs(values)
     if Xv.free_symbols - set(q):
@@ -107,16 +112,16 @@ def _eliminate(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, 
     unknown = list(q)
     sol: dict = {}
     while unknown:
-        eqs = [e for e in (simp(e.subs(sol)) for e in eqs) if e != 0]
+        eqs = [e for e in (exact_normal(e.subs(sol)) for e in eqs) if e != 0]
         if any(e.is_number for e in eqs):
             return None  # a contradiction: a non-zero constant must vanish
         hit = None
         for e in eqs:
             present = [u for u in unknown if e.has(u)]
             if len(present) == 1:
-                c = simp(sp.diff(e, present[0]))
+                c = exact_normal(sp.diff(e, present[0]))
                 if c != 0 and not c.has(present[0]):
-                    hit = (present[0], simp(-(e - c * present[0]) / c))
+                    hit = (present[0], exact_normal(-(e - c * present[0]) / c))
                     break
         if hit is None:
             a = next((u for u in unknown if u in angles), None)
@@ -126,7 +131,7 @@ def _eliminate(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, 
         sol = {k: v.subs(hit[0], hit[1]) for k, v in sol.items()}
         sol[hit[0]] = hit[1]
         unknown.remove(hit[0])
-    return {s: simp(sol[s]) for s in q}
+    return {s: exact_normal(sol[s]) for s in q}
 
 
 def target_check(red: Reduced, X: sp.Matrix, domain: list[sp.Expr]

@@ -12,6 +12,7 @@ from .errors import PropertyError
 from .spec import ModelSpec
 from .symbolic import (
     RankSet,
+    exact_normal,
     expand_multiples,
     nonvanishing,
     rank_deficient_set,
@@ -131,24 +132,28 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
 
     Each column is cleared of denominators and divided by the gcd of its entries, then
     scaled to a unit angle entry (a rate of that angle) or else to a unit-length motion of
-    the non-angle coordinates (a speed of a point), when that factor never vanishes. The
-    chosen columns are ordered speeds of points first (v1 the forward speed, as in the
-    paper), then in order of preference. Combinations of m = n - k columns are taken in order of
-    preference; the first whose exact rank set (:func:`rank_deficient_set`: the common
-    zeros of its maximal minors) is empty wins, else the first with the smallest set
-    found among :data:`MAX_BASES`. Deterministic: no random choice, no ``simplify``.
-    Angles are the declared ``angles`` plus every coordinate inside a trig argument of J.
+    the non-angle coordinates (a speed of a point), when that factor never vanishes.
+
+    Combinations of m = n - k candidates are taken in order of preference (those of
+    generic rank m at three fixed sample points); the first whose exact rank set
+    (:func:`rank_deficient_set`: the common zeros of its maximal minors) is empty and
+    whose entries are defined everywhere wins, else the best of the first
+    :data:`MAX_BASES` (no rank loss, then defined everywhere, then fewest pieces of the
+    set). Its columns are ordered speeds of points first (v1 the forward speed, as in
+    the paper), then in order of preference. Deterministic: a fixed order, seeded sample
+    points, exact normal forms; no random choice and no ``simplify``. Angles are the
+    declared ``angles`` plus every coordinate inside a trig argument of J.
     """
     n, k = J.cols, J.rows
     q = tuple(q) if q is not None else tuple(sp.Dummy(f"q{i + 1}") for i in range(n))
-    Js = simp_matrix(J)
+    Js = J.applyfunc(exact_normal)
     in_trig = {s for a in Js.atoms(sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc)
                for s in a.args[0].free_symbols}
     ang = [i for i, s in enumerate(q) if s in angles or s in in_trig]
     pos = [i for i in range(n) if i not in ang]
     pivots = []
     for P in combinations(range(n), k):
-        det = simp(Js.extract(list(range(k)), list(P)).det(method="berkowitz"))
+        det = exact_normal(Js.extract(list(range(k)), list(P)).det(method="berkowitz"))
         if det != 0:
             pivots.append((P, det))
     m = n - k
@@ -246,10 +251,10 @@ def _least_norm(Jp: sp.Matrix, b: sp.Matrix) -> sp.Matrix | None:
     if p == 0 or p < k:
         return None
     if p == k:
-        det = simp(Jp.det(method="berkowitz"))
+        det = exact_normal(Jp.det(method="berkowitz"))
         return None if det == 0 else (Jp.adjugate() * b) / det
-    G = simp_matrix(Jp * Jp.T)
-    det = simp(G.det(method="berkowitz"))
+    G = (Jp * Jp.T).applyfunc(exact_normal)
+    det = exact_normal(G.det(method="berkowitz"))
     if det == 0:
         return None
     return Jp.T * (G.adjugate() * b) / det
@@ -279,13 +284,13 @@ def _normalise(vec: list[sp.Expr], lead: int | None, point: list[int]
     if lead is not None and w[lead] != 0 and nonvanishing(w[lead]):
         scale, kind = w[lead], "rate"
     elif point and any(w[i] != 0 for i in point):
-        r = sp.sqrt(simp(sp.Add(*(w[i] ** 2 for i in point))))
+        r = sp.sqrt(exact_normal(sp.Add(*(w[i] ** 2 for i in point))))
         if not any(isinstance(x, sp.Abs) or (x.is_Pow and not x.exp.is_Integer)
                    for x in sp.preorder_traversal(r)) and nonvanishing(r):
             scale, kind = r, "point"
     if scale is not None and scale != 1:
         w = [e / scale for e in w]
-    w = [simp(e) for e in w]
+    w = [exact_normal(e) for e in w]
     ref = w[lead] if lead is not None and w[lead] != 0 else next(e for e in w if e != 0)
     if ref.could_extract_minus_sign():
         w = [-e for e in w]

@@ -886,6 +886,17 @@ FACTOR_NODES = 400
 MAX_PIECES = 64
 
 
+def exact_normal(e: sp.Expr) -> sp.Expr:
+    """e in the exact normal form of :func:`trig_normal` (0 iff e vanishes identically),
+    else :func:`simp`'s form (trig functions nested in others). Unlike :func:`simp` it
+    never calls ``trigsimp``, whose ``factor`` calls are randomised (Wang's algorithm)."""
+    e = sp.sympify(e)
+    if e.is_number or e.is_Symbol:
+        return e
+    out = trig_normal(e)
+    return out if out is not None else simp(e)
+
+
 def nonvanishing(f: sp.Expr) -> bool:
     """True when f provably never vanishes (a non-zero number, a positive parameter, a
     sum of squares plus a positive constant, ...): sound, not complete."""
@@ -902,10 +913,10 @@ def _sign_normal(f: sp.Expr) -> sp.Expr:
 def vanishing_factors(e: sp.Expr) -> tuple[tuple[sp.Expr, ...], tuple[sp.Expr, ...]]:
     """The distinct factors of e's numerator and of its denominator that can vanish.
 
-    ``e`` is written in sin and cos (tan, cot, sec, csc replaced) as one fraction; small
-    numerators and denominators are factored (sin and cos of each argument as independent
-    generators: every factor found is a true factor), big ones are split only into the
-    factors of their product form. Factors that never vanish (:func:`nonvanishing`) are
+    ``e`` is written in sin and cos (tan, cot, sec, csc replaced) as one fraction and
+    split into the factors of its product form; small parts are split further (sin and
+    cos of each argument as independent generators: every factor found is a true factor)
+    by :func:`_split`, without randomised algorithms. Factors that never vanish (:func:`nonvanishing`) are
     dropped; signs are normalised so that equal factors compare equal.
     """
     num, den = sp.fraction(sp.together(expand_multiples(_sin_cos(sp.sympify(e)))))
@@ -926,13 +937,12 @@ def expand_multiples(e: sp.Expr) -> sp.Expr:
 def _factor_set(p: sp.Expr) -> tuple[sp.Expr, ...]:
     if p.is_number:
         return ()
+    parts = list(sp.Mul.make_args(sp.factor_terms(p)))
     if _size(p, FACTOR_NODES) <= FACTOR_NODES:
-        try:
-            parts = [f for f, _ in sp.factor_list(p)[1]]
-        except (sp.PolynomialError, NotImplementedError):
-            parts = list(sp.Mul.make_args(sp.factor_terms(p)))
-    else:
-        parts = list(sp.Mul.make_args(sp.factor_terms(p)))
+        split = []
+        for part in parts:
+            split += _split(part.as_base_exp()[0] if part.is_Pow else part)
+        parts = split
     out: list[sp.Expr] = []
     for f in parts:
         f = f.as_base_exp()[0] if f.is_Pow and f.exp.is_Integer else f
@@ -944,13 +954,30 @@ def _factor_set(p: sp.Expr) -> tuple[sp.Expr, ...]:
     return tuple(out)
 
 
+def _split(p: sp.Expr) -> list[sp.Expr]:
+    """Factors of a small polynomial p, deterministically: irreducible factors when p has
+    one generator (univariate factoring), else its square-free decomposition (gcds only;
+    sympy's multivariate factoring is randomised: Wang's algorithm)."""
+    if p.is_number:
+        return []
+    try:
+        P = sp.Poly(p)
+    except sp.PolynomialError:
+        return [p]
+    try:
+        facs = P.factor_list()[1] if len(P.gens) == 1 else P.sqf_list()[1]
+    except (sp.PolynomialError, NotImplementedError):
+        return [p]
+    return [f.as_expr() for f, _ in facs] or [p]
+
+
 def _empty(piece: frozenset) -> bool:
     """Provably no point where every factor of ``piece`` vanishes."""
     if any(nonvanishing(f) for f in piece):
         return True
     if len(piece) < 2:
         return False
-    ssq = simp(sum((f**2 for f in piece), sp.Integer(0)))
+    ssq = exact_normal(sum((f**2 for f in piece), sp.Integer(0)))
     return nonvanishing(ssq)
 
 
@@ -1013,7 +1040,7 @@ def vanishes_at(f: sp.Expr, point: dict, values: dict | None = None,
     """Does f vanish at ``point`` (symbol -> value)? Exactly (simplified to 0), or, with
     ``values`` substituted for the parameters, numerically (|f| < tol)."""
     at = sp.sympify(f).subs(point)
-    if simp(at) == 0:
+    if exact_normal(at) == 0:
         return True
     if values:
         try:
@@ -1035,7 +1062,7 @@ def maximal_minors(A: sp.Matrix) -> list[sp.Expr]:
     for idx in combinations(range(A.rows if tall else A.cols), k):
         sub = A.extract(list(idx), list(range(k))) if tall else A.extract(
             list(range(k)), list(idx))
-        out.append(simp(sub.det(method="berkowitz")) if k > 1 else simp(sub[0, 0]))
+        out.append(exact_normal(sub.det(method="berkowitz") if k > 1 else sub[0, 0]))
     return out
 
 
