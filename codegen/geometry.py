@@ -42,8 +42,11 @@ from sympy.polys.matrices import DomainMatrix
 from .errors import PropertyError
 
 __all__ = [
+    "Accessibility",
     "ChainedHints",
     "GeometryReport",
+    "Normalisation",
+    "accessibility",
     "ad",
     "analyze",
     "find_chained_hints",
@@ -517,6 +520,92 @@ class _Span:
         return bad == 0 and good > 0
 
 
+@dataclass(frozen=True)
+class Accessibility:
+    """The accessibility distribution of q̇ = S(q) v: span of the columns of S and of all
+    their iterated Lie brackets (the Lie flag E0 ⊂ E1 ⊂ …, E_{k+1} = E_k + [E0, E_k]).
+
+    A chained system is controllable, so rank n is necessary for any chained transform:
+    with ``rank`` < n the state stays on a lower-dimensional submanifold and no h1, h2
+    or T1 can exist. ``still`` are the coordinates that no field moves (their row of S
+    and of every bracket is zero)."""
+
+    n: int
+    rank: int
+    growth: tuple[int, ...]
+    still: tuple[sp.Symbol, ...]
+    how: str
+
+    @property
+    def ok(self) -> bool:
+        return self.rank == self.n
+
+    def text(self, growth: str = "") -> str:
+        """One line: the rank, the growth and the coordinates that never move; ``growth``
+        replaces the default description of the Lie flag's growth."""
+        growth = growth or f"growth of the Lie flag: {', '.join(map(str, self.growth))}"
+        head = (f"the accessibility distribution (the input fields and all their Lie "
+                f"brackets) has rank {self.rank}" + (" = n" if self.ok else
+                                                     f" < n = {self.n}") + f" ({growth})")
+        if self.ok:
+            return head
+        still = ""
+        if self.still:
+            names = ", ".join(str(s) for s in self.still)
+            still = (f"; {names} never move{'s' if len(self.still) == 1 else ''} (a zero row "
+                     "in S and in every bracket)")
+        return (f"not controllable: {head}{still}; the state stays on a submanifold of "
+                "dimension " + str(self.rank) + ", so no transform to chained form exists "
+                "(chained systems are controllable), and it is of no use to " + HINT)
+
+
+def accessibility(q, S: sp.Matrix, angles: Sequence[sp.Symbol] = ()) -> Accessibility:
+    """Rank of the accessibility distribution of q̇ = S(q) v (any number of inputs).
+
+    Brackets exact (rational functions with t = tan(θ/2)); the rank is the generic rank,
+    numeric at seeded sample points (:class:`_Span`); ``still`` is exact."""
+    q = tuple(q)
+    S = sp.Matrix(S)
+    n, m = S.shape
+    params = sorted(S.free_symbols - set(q), key=str)
+    ang = {a for a in q if a in set(angles)} | (_trig_args(S) & set(q))
+    alg = _Alg(q, [a for a in q if a in ang], params)
+    cols = [alg.vec(S[:, k]) for k in range(m)]
+    how = ("Lie brackets exact (rational functions, t = tan(angle/2)); rank generic, "
+           "numeric at 6 seeded sample points")
+    if any(c is None for c in cols):
+        raise ValueError("accessibility: S is not rational in the coordinates and sin/cos "
+                         "of the angles")
+    span = _Span(_Num(alg), n)
+    vecs: list = []
+    for c in cols:
+        if span.rank([*vecs, c]) > len(vecs):
+            vecs.append(c)
+    growth = [len(vecs)]
+    newest = list(range(len(vecs)))
+    while len(vecs) < n and newest:
+        added = []
+        for j in newest:
+            for c in cols:
+                b = alg.bracket(c, vecs[j])
+                if all(x == 0 for x in b):
+                    continue
+                if span.rank([*vecs, b]) > len(vecs):
+                    vecs.append(b)
+                    added.append(len(vecs) - 1)
+                    if len(vecs) == n:
+                        break
+            if len(vecs) == n:
+                break
+        newest = added
+        if added:
+            growth.append(len(vecs))
+    rank = len(vecs)
+    still = () if rank == n else tuple(s for i, s in enumerate(q)
+                                       if all(v[i] == 0 for v in vecs))
+    return Accessibility(n=n, rank=rank, growth=tuple(growth), still=still, how=how)
+
+
 # ----------------------------------------------------------------------------------------
 # The report of Proposition 2.1 / the constructive method
 # ----------------------------------------------------------------------------------------
@@ -526,9 +615,29 @@ def _ad_name(k: int) -> str:
     return "s2" if k == 0 else ("ad_s1 s2" if k == 1 else f"ad_s1^{k} s2")
 
 
+def _abbrev(e: sp.Basic) -> str:
+    """A whole expression replaced by its size: ``<sum of 12 terms>``."""
+    e = sp.sympify(e)
+    if isinstance(e, sp.Add):
+        return f"<sum of {len(e.args)} terms>"
+    return f"<expression of {sp.count_ops(e, visual=False) + 1} operations>"
+
+
 def _short(e: sp.Basic, limit: int = 160) -> str:
+    """One-line text of an expression or vector: entries longer than the budget are
+    abbreviated whole (:func:`_abbrev`, largest first), never cut mid-expression."""
     s = sp.sstr(e)
-    return s if len(s) <= limit else s[: limit - 5] + " ...)"
+    if len(s) <= limit:
+        return s
+    if isinstance(e, sp.MatrixBase):
+        items = list(e)
+        texts = [sp.sstr(c) for c in items]
+        for i in sorted(range(len(items)), key=lambda k: (-len(texts[k]), k)):
+            if len(", ".join(texts)) + 2 <= limit:
+                break
+            texts[i] = _abbrev(items[i])
+        return "[" + ", ".join(texts) + "]"
+    return _abbrev(e)
 
 
 @dataclass(frozen=True)
@@ -674,6 +783,54 @@ def analyze(q, S: sp.Matrix, *, generator: int = 0) -> GeometryReport:
 
 
 @dataclass(frozen=True)
+class Normalisation:
+    """How the search's h1, h2 were rescaled to natural units (see
+    :meth:`_Search.normalise`): h1 = c1 · raw_h1, h2 = c2 · raw_h2, c1 and c2 constants
+    (in the parameters).
+
+    The chain (10) scales with them: x1 = c1 · raw x1 and x_{1,k} = c2 / c1^(k-2) · raw
+    x_{1,k} (f1 = s1 / (dh1·s1) is divided by c1), so Z = Ψ X, and the effect of the same
+    gains on it, changes by these factors."""
+
+    raw_h1: sp.Expr
+    raw_h2: sp.Expr
+    c1: sp.Expr
+    c2: sp.Expr
+
+    def factors(self, n: int) -> tuple[sp.Expr, ...]:
+        """The factor of each chained coordinate x1, x_{1,2}, …, x_{1,n}."""
+        return (self.c1, *[self.c2 / self.c1 ** (k - 2) for k in range(2, n + 1)])
+
+    @property
+    def trivial(self) -> bool:
+        return self.c1 == 1 and self.c2 == 1
+
+    def text(self, n: int, values: dict | None = None) -> str:
+        """One line: the rescaling and its effect on X (and Z)."""
+        if self.trivial:
+            return ("normalisation: none needed (h1, h2 as found have coefficient 1 on their "
+                    "leading term and no constant factor)")
+
+        def val(c: sp.Expr) -> str:
+            s = sp.sstr(c)
+            if values and not c.is_number:
+                v = c.subs(values)
+                if v.is_number:
+                    s += f" = {float(v):.4g}"
+            return s
+
+        names = ["x1"] + [f"x_1{k}" for k in range(2, n + 1)]
+        return ("normalisation (natural units: coefficient 1 on the leading term, no "
+                f"constant factor): h1 = ({val(self.c1)})*({sp.sstr(self.raw_h1)}), h2 = "
+                f"({val(self.c2)})*({sp.sstr(self.raw_h2)}); so, compared with the "
+                "unnormalised search result, the chained coordinates (and Z = Psi X, on "
+                "which the gains act) are scaled: "
+                + ", ".join(f"{nm} x {val(f)}"
+                            for nm, f in zip(names, self.factors(n), strict=True)))
+
+
+
+@dataclass(frozen=True)
 class ChainedHints:
     """h1, h2 of the constructive method (10), checked to give the chained form (8).
 
@@ -690,6 +847,8 @@ class ChainedHints:
     domain: tuple[sp.Expr, ...]
     report: GeometryReport
     method: str
+    #: how h1, h2 were rescaled to natural units (None: not rescaled, e.g. n = 2)
+    normalisation: Normalisation | None = None
 
 
 @dataclass
@@ -718,6 +877,7 @@ class _Found:
     last: object                    # L_{f2} x_{1,n}
     key: tuple
     how: str
+    normalisation: Normalisation | None = None
 
 
 def _ansatz(q: Sequence[sp.Symbol], angles: Sequence[sp.Symbol], rnd: int) -> list[sp.Expr]:
@@ -873,6 +1033,12 @@ class _Search:
             growth.append(growth[-1])
         self.growth = tuple(growth)
         need = tuple(range(2, n + 1))
+        if r < n:
+            acc = accessibility(self.q, self.S, self.angles)
+            if not acc.ok:
+                raise PropertyError(self.model, "chained form", acc.text(
+                    f"the growth of the distributions is {', '.join(map(str, self.growth))}"
+                    f" (needs {', '.join(map(str, need))})"))
         if self.growth != need:
             self.fail(f"the growth of the distributions is {', '.join(map(str, self.growth))}"
                       f" (needs {', '.join(map(str, need))}): the Lie flag of span{{s1, s2}} "
@@ -1143,6 +1309,34 @@ class _Search:
         el = sum((c * self.bel[k] for k, c in cs.items()), alg.zero)
         return expr, el, cs
 
+    def normalise(self, cs: dict) -> tuple[sp.Expr, object, sp.Expr]:
+        """h = Σ c_k b_k rescaled by a constant (in the parameters) to its natural units.
+
+        The coefficients (rational functions of the parameters) are made polynomials
+        without a common factor (denominators and the content cleared), then the leading
+        term, the first basis element (coordinates first) whose coefficient is a number,
+        gets coefficient 1. So φ - (x cos θ + y sin θ)/R becomes x cos θ + y sin θ - R φ
+        (a length, as the coordinates are), not the same function scaled by 1/R, which
+        would scale Z and with it the effect of every gain. Deterministic: polynomial
+        gcd/lcm only. Returns (expression, field element, factor applied)."""
+        alg = self.alg
+        ks = sorted(k for k, c in cs.items() if c != 0)
+        den = cs[ks[0]].denom
+        for k in ks[1:]:
+            den = den.lcm(cs[k].denom)
+        nums = [cs[k].numer * den.exquo(cs[k].denom) for k in ks]
+        g = nums[0]
+        for p in nums[1:]:
+            g = g.gcd(p)
+        nums = [p.exquo(g) for p in nums]
+        lead = next((i for i, p in enumerate(nums) if p.is_ground), 0)
+        lc = nums[lead].LC
+        new = {k: alg.one.new(p, g.ring.one) / lc for k, p in zip(ks, nums, strict=True)}
+        factor = new[ks[0]] / cs[ks[0]]
+        expr = sp.Add(*[sp.factor(c.as_expr()) * self.basis[k] for k, c in new.items()])
+        el = sum((c * self.bel[k] for k, c in new.items()), alg.zero)
+        return expr, el, sp.factor(factor.as_expr())
+
     def exact_lambda(self, U, Wf, T2: tuple[int, ...], lam_num: float) -> object | None:
         """λ with (dU + λ dW) ∧ dz = 0 on E_{n-3} for some z supported on T2 (exact)."""
         alg, n = self.alg, self.n
@@ -1254,7 +1448,7 @@ class _Search:
                 return []
             parts.append(cache[i])
         if cand.lam is None:
-            h1, h1e, _ = parts[0]
+            h1, h1e, cs1 = parts[0]
             how = "h1 = a first integral of C with minimal support"
         else:
             (_, Ue, cu), (_, We, cw) = parts
@@ -1267,11 +1461,14 @@ class _Search:
                                       for k in T1])
             if comb is None:
                 return []
-            h1, h1e, _ = comb
+            h1, h1e, cs1 = comb
             how = ("h1 = u + λ w, u, w first integrals of C, λ a generalized eigenvalue of "
                    "the pencil of (dh1 ∧ dh2)|E = 0")
+        raw_h1 = h1
+        h1, h1e, c1 = self.normalise(cs1)
         out = []
-        h2 = h2e = None
+        h2 = h2e = raw_h2 = None
+        c2 = sp.Integer(1)
         for g in (0, 1):
             fl = self.fields(h1e, g)
             if fl is None:
@@ -1281,7 +1478,8 @@ class _Search:
                 res = self.exact_h2(h1e, cand.T2, cand.h2v)
                 if res is None:
                     return []
-                h2, h2e, _ = res
+                raw_h2 = res[0]
+                h2, h2e, c2 = self.normalise(res[2])
             # x_{1,2} = h2, x_{1,i+1} = L_{f1} x_{1,i}; L_{f2} x_{1,i} = 0 for i < n is checked
             # exactly. Since L_{f2} x_{1,n-1} = 0, L_{f2} x_{1,n} = L_{f2} L_{f1} x_{1,n-1}
             # = L_{[f2,f1]} x_{1,n-1}, which avoids building the largest element x_{1,n}.
@@ -1302,7 +1500,8 @@ class _Search:
             nterms = len(sp.Add.make_args(h1)) + len(sp.Add.make_args(h2))
             key = (not origin_ok, not alg.is_const(a), nterms, not h1.is_Symbol,
                    not h2.is_Symbol, g)
-            out.append(_Found(h1, h2, h1e, h2e, g, a, f1, f2, chain, last, key, how))
+            out.append(_Found(h1, h2, h1e, h2e, g, a, f1, f2, chain, last, key, how,
+                              Normalisation(raw_h1, raw_h2, c1, c2)))
         return out
 
     def domain(self, fd: _Found) -> tuple[list[sp.Expr], sp.Expr]:
@@ -1382,7 +1581,8 @@ class _Search:
                   "L_f2 x_1i = 0 (i < n), L_f2 x_1n != 0 verified symbolically (exact "
                   f"rational arithmetic in t = tan(angle/2)); {where}")
         return ChainedHints(h1=fd.h1, h2=fd.h2, generator=fd.generator, scale=scale,
-                            domain=tuple(dom), report=report, method=method)
+                            domain=tuple(dom), report=report, method=method,
+                            normalisation=fd.normalisation)
 
     def run_n2(self) -> ChainedHints:
         """n = 2: ẋ1 = u1, ẋ2 = u2 needs two independent functions only."""
