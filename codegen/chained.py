@@ -18,6 +18,7 @@ import numpy as np
 import sympy as sp
 
 from .errors import PropertyError, SpecError
+from .geometry import Normalisation, accessibility
 from .reduction import Check, Reduced
 from .symbolic import (
     RankSet,
@@ -49,6 +50,8 @@ class ChainedForm:
     checks: tuple[Check, ...]
     #: the target q* (T1(q*) = 0, the origin Z = 0 the controller drives to), or None
     target: Target | None = None
+    #: how the automatic search rescaled its h1, h2 (``--chained auto``), else None
+    normalisation: Normalisation | None = None
 
 
 @dataclass(frozen=True)
@@ -211,6 +214,21 @@ def chained_field(X: sp.Matrix, u: tuple[sp.Symbol, ...],
     return F
 
 
+def generator_of(red: Reduced, h1: sp.Expr) -> tuple[int, sp.Expr]:
+    """The generator of the construction (10) for h1: the column s_g of S with
+    L_{s_g} h1 ≢ 0 (a constant preferred), and that Lie derivative, the scale of
+    f1 = s_g / (dh1·s_g) (NOTES item 6)."""
+    q, S = red.q, red.S
+    a = [simp(lie(h1, S[:, k], q)) for k in range(S.cols)]
+    order = sorted(range(S.cols), key=lambda k: (a[k] == 0, not a[k].is_number, k))
+    g = order[0]
+    if a[g] == 0:
+        raise PropertyError(red.spec.source, "chained form",
+                            "dh1 annihilates every input field (L_s h1 = 0): h1 cannot be x1",
+                            key="chained.h1")
+    return g, a[g]
+
+
 def construct_from_h(red: Reduced, h1: sp.Expr, h2: sp.Expr) -> tuple[sp.Matrix, str, list]:
     """Construction (10) for two inputs, with the generator rescaled so that dh1·s1 = 1.
 
@@ -219,20 +237,15 @@ def construct_from_h(red: Reduced, h1: sp.Expr, h2: sp.Expr) -> tuple[sp.Matrix,
     """
     q, S = red.q, red.S
     n = len(q)
-    a = [simp(lie(h1, S[:, k], q)) for k in range(S.cols)]
-    order = sorted(range(S.cols), key=lambda k: (a[k] == 0, not a[k].is_number, k))
-    g = order[0]
-    if a[g] == 0:
-        raise PropertyError(red.spec.source, "chained form",
-                            "dh1 annihilates every input field (L_s h1 = 0): h1 cannot be x1",
-                            key="chained.h1")
+    g, scale = generator_of(red, h1)
+    a = {g: scale}
     f1 = S[:, g] / a[g]
     chain = [simp(h2)]
     for _ in range(n - 2):
         chain.append(simp(lie(chain[-1], f1, q)))
     X = sp.Matrix([simp(h1)] + chain)
-    scaled = "" if a[g] == 1 else f" rescaled by 1/({a[g]})"
-    method = f"construction (10) from h1, h2; generator s{g + 1}{scaled}"
+    scaled = "" if a[g] == 1 else f", rescaled by 1/({a[g]})"
+    method = f"construction (10) from h1, h2; generator s1 = column {g + 1} of S{scaled}"
     domain = [] if a[g].is_number else [a[g]]
     return X, method, domain
 
@@ -249,6 +262,8 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     T2_given = None
     if mode not in ("spec", "auto"):
         raise SpecError(src, "chained", f"unknown mode {mode!r} (spec, auto)")
+    checks: list[Check] = [controllability_check(red)]
+    normalisation = None
     if mode == "auto" or ch.kind == "none":
         if m != 2:
             raise SpecError(src, "chained", f"the automatic search is for two inputs (m = {m});"
@@ -257,6 +272,7 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
 
         hints = find_chained_hints(q, S, spec.angles, model=src)
         h1, h2 = hints.h1, hints.h2
+        normalisation = hints.normalisation
         X, method, domain = construct_from_h(red, h1, h2)
         method = f"automatic search ({hints.method}); {method}"
         domain += list(hints.domain)
@@ -287,7 +303,6 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     # adjugate / det: A.inv() row-reduces with zero tests on every pivot (minutes for the
     # trailer); detA is already simplified and non-zero
     T2 = simp_matrix(A.adjugate() / detA)
-    checks: list[Check] = []
     if T2_given is not None:
         res = zero_test(T2_given * A - sp.eye(m))
         if not res.ok:
@@ -322,7 +337,33 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     domain = full_domain(domain, red.S_rank, red.B1_rank)
     return ChainedForm(reduced=red, X=X, T2=T2, T2inv=A, u=u, chains=tuple(chains),
                        domain=tuple(domain), method=method, h1=h1, h2=h2,
-                       checks=tuple(checks), target=target)
+                       checks=tuple(checks), target=target, normalisation=normalisation)
+
+
+def controllability_check(red: Reduced) -> Check:
+    """The accessibility rank must be n before any h1, h2 or T1 is used (the spec's or
+    the search's): a chained system is controllable, so with rank < n no transform exists
+    and the spec's hints cannot be right. For two inputs and one chain the Lie flag must
+    also grow by one per bracket (2, 3, …, n); the search tests the finer conditions."""
+    spec = red.spec
+    q, S = red.q, red.S
+    n, m = len(q), S.cols
+    try:
+        acc = accessibility(q, S, spec.angles)
+    except ValueError:
+        return Check("controllable (accessibility rank = n)", True, "not established: S is "
+                     "not rational in the coordinates and sin/cos of the angles",
+                     "the chained form is verified exactly instead")
+    if not acc.ok:
+        raise PropertyError(spec.source, "controllable", acc.text(), key="constraints")
+    need = tuple(range(2, n + 1))
+    if m == 2 and acc.growth != need:
+        raise PropertyError(spec.source, "chained form",
+                            f"the growth of the distributions is "
+                            f"{', '.join(map(str, acc.growth))} (needs "
+                            f"{', '.join(map(str, need))}): no single chain (8) exists, "
+                            "whatever h1/h2 or T1 is given", key="chained")
+    return Check("controllable (accessibility rank = n)", True, acc.how, acc.text())
 
 
 def _unique_factors(exprs: list[sp.Expr]) -> list[sp.Expr]:

@@ -626,9 +626,6 @@ def _abbrev(e: sp.Basic) -> str:
 def _short(e: sp.Basic, limit: int = 160) -> str:
     """One-line text of an expression or vector: entries longer than the budget are
     abbreviated whole (:func:`_abbrev`, largest first), never cut mid-expression."""
-    s = sp.sstr(e)
-    if len(s) <= limit:
-        return s
     if isinstance(e, sp.MatrixBase):
         items = list(e)
         texts = [sp.sstr(c) for c in items]
@@ -637,7 +634,8 @@ def _short(e: sp.Basic, limit: int = 160) -> str:
                 break
             texts[i] = _abbrev(items[i])
         return "[" + ", ".join(texts) + "]"
-    return _abbrev(e)
+    s = sp.sstr(e)
+    return s if len(s) <= limit else _abbrev(e)
 
 
 @dataclass(frozen=True)
@@ -825,7 +823,7 @@ class Normalisation:
                 f"({val(self.c2)})*({sp.sstr(self.raw_h2)}); so, compared with the "
                 "unnormalised search result, the chained coordinates (and Z = Psi X, on "
                 "which the gains act) are scaled: "
-                + ", ".join(f"{nm} x {val(f)}"
+                + ", ".join(f"{nm} × {val(f)}"
                             for nm, f in zip(names, self.factors(n), strict=True)))
 
 
@@ -1577,7 +1575,9 @@ class _Search:
         where = "valid at q = 0" if not fd.key[0] else "NOT valid at q = 0"
         method = (f"ansatz over {{{labels}}} (round {rnd + 1}); {fd.how}; h2 by a linear solve "
                   f"of dh2·C = 0, (dh1∧dh2)|E = 0 (that is dh2·Δ2 = 0) with f1 = "
-                  f"s{fd.generator + 1}/({sp.sstr(scale)}); chain "
+                  + ("s1" if scale == 1 else f"s1/({sp.sstr(scale)})")
+                  + f", s1 = column {fd.generator + 1} of S; h1, h2 "
+                  "normalised to natural units; chain "
                   "L_f2 x_1i = 0 (i < n), L_f2 x_1n != 0 verified symbolically (exact "
                   f"rational arithmetic in t = tan(angle/2)); {where}")
         return ChainedHints(h1=fd.h1, h2=fd.h2, generator=fd.generator, scale=scale,

@@ -68,6 +68,10 @@ def show(d: Derivation, what: list[str] | None = None, latex: bool = False,
     fmt = sp.latex if latex else (lambda e: sp.pretty(e, use_unicode=True, wrap_line=False))
     out = [f"# {d.spec.name}: q = ({', '.join(map(str, d.q))}), v = "
            f"({', '.join(map(str, d.v))}), u = ({', '.join(map(str, d.u))})"]
+    norm = d.chained_form.normalisation
+    if norm is not None:
+        out.append(f"# chained form: {d.chained_form.method}\n# "
+                   + norm.text(len(d.q), _values(d.spec)))
     for k in keys:
         val = objs[k]
         if isinstance(val, list):
@@ -82,25 +86,73 @@ def show(d: Derivation, what: list[str] | None = None, latex: bool = False,
     return "\n\n".join(out)
 
 
+def _values(spec: ModelSpec) -> dict:
+    """Known parameters and the unknown ones' true values (for numbers in messages)."""
+    vals = {sym: v for sym, v in spec.known}
+    vals.update({p.symbol: p.true for p in spec.unknown})
+    return vals
+
+
+def _generator_line(g: int, scale: sp.Expr) -> str:
+    """The generator named as in the report's first line: s1 = column g + 1 of S."""
+    f1 = "f1 = s1 (dh1·s1 = 1)" if scale == 1 else f"f1 = s1/({sp.sstr(scale)})"
+    return f"generator: s1 = column {g + 1} of S; {f1}"
+
+
 def show_geometry(spec: ModelSpec) -> str:
-    """Lie brackets, distribution ranks, involutivity and the automatic transform."""
+    """Lie brackets, distribution ranks, involutivity; the spec's transform when it gives
+    one (h1, h2 or T1), and what the automatic search (``--chained auto``) finds, with the
+    normalisation of its h1, h2 and its effect on Z."""
+    from .chained import construct_from_h, generator_of
     from .errors import CodegenError
-    from .geometry import analyze, find_chained_hints
+    from .geometry import accessibility, analyze, find_chained_hints
     from .reduction import reduce_dynamics
 
     red = reduce_dynamics(spec)
+    n = len(red.q)
     lines = [f"# {spec.name}: geometry of qdot = S(q) v"]
+    try:
+        acc = accessibility(red.q, red.S, spec.angles)
+        lines.append(acc.text())
+    except ValueError as exc:
+        acc = None
+        lines.append(f"accessibility: not computed ({exc})")
     if red.S.cols != 2:
         lines.append(f"m = {red.S.cols}: the constructive method is for two inputs")
         return "\n".join(lines)
+    ch = spec.chained
+    if acc is not None and not acc.ok:
+        lines.append(analyze(red.q, red.S).text())
+        return "\n".join(lines)
+    shown = None   # the generator whose report is printed
+    if ch.kind == "h":
+        try:
+            g, scale = generator_of(red, ch.h1)
+            _, method, _ = construct_from_h(red, ch.h1, ch.h2)
+            lines.append(analyze(red.q, red.S, generator=g).text())
+            lines.append(f"the spec's transform ([chained] h1, h2):\nh1 = {ch.h1}\n"
+                         f"h2 = {ch.h2}\n{_generator_line(g, scale)}\nmethod: {method}")
+        except CodegenError as exc:
+            lines.append(analyze(red.q, red.S).text())
+            lines.append(f"the spec's h1, h2 fail: {exc}")
+            g = 0
+        shown = g
+    elif ch.kind == "T1":
+        lines.append("the spec's transform ([chained] T1): T1 = " + sp.sstr(list(ch.T1)))
     try:
         hints = find_chained_hints(red.q, red.S, spec.angles, model=spec.source)
-        lines.append(hints.report.text())
-        lines.append(f"h1 = {hints.h1}\nh2 = {hints.h2}\ngenerator: s{hints.generator + 1}"
-                     f" scaled by 1/({hints.scale})\nvalid where: "
+        if shown != hints.generator:
+            lines.append(hints.report.text())
+        head = ("the automatic search (used: the spec gives no transform)"
+                if ch.kind == "none" else "the automatic search (--chained auto)")
+        lines.append(f"{head}:\nh1 = {hints.h1}\nh2 = {hints.h2}\n"
+                     f"{_generator_line(hints.generator, hints.scale)}\nvalid where: "
                      + (", ".join(f"{sp.sstr(e)} != 0" for e in hints.domain) or "everywhere")
                      + f"\nmethod: {hints.method}")
+        if hints.normalisation is not None:
+            lines.append(hints.normalisation.text(n, _values(spec)))
     except CodegenError as exc:
-        lines.append(analyze(red.q, red.S).text())
-        lines.append(f"no transform: {exc}")
+        if shown is None:
+            lines.append(analyze(red.q, red.S).text())
+        lines.append(f"no transform from the automatic search: {exc}")
     return "\n".join(lines)
