@@ -535,6 +535,7 @@ class Accessibility:
     growth: tuple[int, ...]
     still: tuple[sp.Symbol, ...]
     how: str
+    m: int = 2
 
     @property
     def ok(self) -> bool:
@@ -543,7 +544,13 @@ class Accessibility:
     def text(self, growth: str = "") -> str:
         """One line: the rank, the growth and the coordinates that never move; ``growth``
         replaces the default description of the Lie flag's growth."""
-        growth = growth or f"growth of the Lie flag: {', '.join(map(str, self.growth))}"
+        if not growth:
+            g = list(self.growth)
+            if not self.ok:  # stalled: the flag stays at the rank from here on
+                g += [g[-1]] * max(0, self.n - 1 - len(g))
+            growth = f"the growth of the distributions is {', '.join(map(str, g))}"
+            if self.m == 2:
+                growth += f" (needs {', '.join(str(k) for k in range(2, self.n + 1))})"
         head = (f"the accessibility distribution (the input fields and all their Lie "
                 f"brackets) has rank {self.rank}" + (" = n" if self.ok else
                                                      f" < n = {self.n}") + f" ({growth})")
@@ -603,7 +610,7 @@ def accessibility(q, S: sp.Matrix, angles: Sequence[sp.Symbol] = ()) -> Accessib
     rank = len(vecs)
     still = () if rank == n else tuple(s for i, s in enumerate(q)
                                        if all(v[i] == 0 for v in vecs))
-    return Accessibility(n=n, rank=rank, growth=tuple(growth), still=still, how=how)
+    return Accessibility(n=n, rank=rank, growth=tuple(growth), still=still, how=how, m=m)
 
 
 # ----------------------------------------------------------------------------------------
