@@ -320,7 +320,10 @@ def test_not_chainable_growth():
     err = exc.value
     assert err.prop == "chained form"
     assert "the growth of the distributions is 2, 3, 3 (needs 2, 3, 4)" in err.detail
-    assert err.detail.endswith(HINT)
+    # [s1, s2] adds one direction and then nothing: not controllable, so no hint can help
+    assert err.detail.startswith("not controllable: the accessibility distribution")
+    assert "rank 3 < n = 4" in err.detail and "no transform to chained form exists" in err.detail
+    assert "of no use to give h1/h2" in err.detail
 
 
 def test_not_chainable_growth_2_3_5():
