@@ -26,7 +26,7 @@ from .reduction import Check, Reduced, reduce_dynamics
 from .regressor import BaseParam, Regressor, regressor
 from .skew import SkewForm, skew_form
 from .spec import ModelSpec, load_model
-from .symbolic import sample_points
+from .symbolic import fixed_sympy_random, sample_points
 from .transformed import Transformed, transform_dynamics
 
 #: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
@@ -201,7 +201,7 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
 
     limit = None
     try:
-        with hard_limit(seconds) as limit:
+        with hard_limit(seconds) as limit, fixed_sympy_random():
             if isinstance(spec, str):
                 spec = load_model(spec)  # now["stage"] is "load spec"
             source = spec.source

@@ -32,6 +32,7 @@ from .derive import Derivation, current_time_limit, derive, describe_size
 from .errors import GenerationError, OverBudget, ResourceError, TimeLimitError, hard_limit
 from .regressor import base_value, must_be_positive
 from .spec import ModelSpec, load_model
+from .symbolic import fixed_sympy_random
 from .to_casadi import CasadiModel, build_casadi
 
 CHUNK = 1000
@@ -384,7 +385,7 @@ def law_stage(d: Derivation, seconds: float, remaining: float
     stage = "control law (23)-(33)"
     limit = None
     try:
-        with hard_limit(remaining) as limit:
+        with hard_limit(remaining) as limit, fixed_sympy_random():
             law = control_law(d)
             return law, build_casadi(law, d.spec.name)
     except OverBudget as exc:

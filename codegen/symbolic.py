@@ -7,8 +7,9 @@ says which of the two it used (the verification report records it).
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -32,6 +33,30 @@ FACTOR_NUM_TERMS = 12
 #: with many unrelated denominators; in the pipeline the ratio stays below 6).
 BLOWUP = 10
 _TRIG = (sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc)
+
+
+#: seed of sympy's random generator during a derivation (see :func:`fixed_sympy_random`)
+SYMPY_SEED = 0
+
+
+@contextlib.contextmanager
+def fixed_sympy_random(seed: int = SYMPY_SEED) -> Iterator[None]:
+    """Within the block sympy's own random generator starts from ``seed``.
+
+    sympy's multivariate ``factor`` (Wang's algorithm, reached from ``trigsimp`` and
+    ``factor_list``) draws evaluation points from ``sympy.core.random.rng``, seeded at
+    random when sympy is imported: the same spec then took under a second in one run and
+    stalled for minutes in another. With a fixed seed its choices, and so its time, are
+    the same in every run. The caller's generator state is restored afterwards.
+    """
+    from sympy.core import random as sympy_random
+
+    state = sympy_random.rng.getstate()
+    sympy_random.rng.seed(seed)
+    try:
+        yield
+    finally:
+        sympy_random.rng.setstate(state)
 
 
 def simp(e: sp.Expr) -> sp.Expr:

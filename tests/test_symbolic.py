@@ -1,0 +1,40 @@
+"""Deterministic symbolic work: sympy's random generator is fixed during a derivation."""
+
+from __future__ import annotations
+
+import importlib
+import random
+
+from sympy.core import random as sympy_random
+
+import codegen
+from codegen.symbolic import SYMPY_SEED, fixed_sympy_random
+
+
+def test_fixed_sympy_random_seeds_and_restores():
+    sympy_random.rng.seed(12345)
+    before = sympy_random.rng.getstate()
+    with fixed_sympy_random():
+        inside = sympy_random.rng.random()
+    assert inside == random.Random(SYMPY_SEED).random()
+    assert sympy_random.rng.getstate() == before
+
+
+def test_every_derivation_starts_from_the_same_sympy_random_state(monkeypatch):
+    """Wang's factoring inside trigsimp draws from this generator: the same start makes
+    the same spec take the same path (and time) in every run, whatever ran before."""
+    derive_module = importlib.import_module("codegen.derive")  # the module, not derive()
+    seen = []
+    real = derive_module.reduce_dynamics
+
+    def spy(spec):
+        seen.append(sympy_random.rng.getstate())
+        return real(spec)
+
+    monkeypatch.setattr(derive_module, "reduce_dynamics", spy)
+    for junk in (1, 987654):
+        sympy_random.rng.seed(junk)
+        callers = sympy_random.rng.getstate()
+        codegen.derive("unicycle")
+        assert sympy_random.rng.getstate() == callers  # restored afterwards
+    assert len(seen) == 2 and seen[0] == seen[1]
