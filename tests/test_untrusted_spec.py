@@ -114,8 +114,8 @@ def test_hostile_text_leaves_every_header_one_comment_line(hostile_package):
         assert lines[3].startswith(('"""', "/*", "#include", "// ", "#ifndef")), f.name
 
 
-@pytest.mark.skipif(CC is None, reason="no C compiler 'cc' on PATH")
 def test_hostile_text_c_compiles_with_werror(hostile_package, tmp_path):
+    assert CC is not None, "the standalone C needs a C compiler 'cc' on PATH"
     name = "unicycle"
     exe = tmp_path / "example"
     cmd = [CC, "-std=c99", "-Wall", "-Werror", "-Wcomment", "-Wtrigraphs", "-o", str(exe),
