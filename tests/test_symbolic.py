@@ -38,3 +38,26 @@ def test_every_derivation_starts_from_the_same_sympy_random_state(monkeypatch):
         codegen.derive("unicycle")
         assert sympy_random.rng.getstate() == callers  # restored afterwards
     assert len(seen) == 2 and seen[0] == seen[1]
+
+
+def test_generated_bytes_do_not_depend_on_the_hash_seed(tmp_path):
+    """Set iteration order differs between PYTHONHASHSEED values; nothing the pipeline
+    writes may (issue 14 asks for the same spec to take the same path in every run)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    trees = []
+    for seed in ("0", "1", "2", "3"):
+        out = tmp_path / seed
+        res = subprocess.run([sys.executable, str(root / "cli.py"), "generate", "unicycle",
+                              "--out", str(out), "--no-compile", "--quiet"],
+                             env={**os.environ, "PYTHONHASHSEED": seed}, capture_output=True,
+                             text=True)
+        assert res.returncode == 0, res.stderr
+        pkg = out / "unicycle"
+        trees.append({p.relative_to(pkg): p.read_bytes() for p in sorted(pkg.rglob("*"))
+                      if p.is_file()})
+    assert trees[0] and all(t == trees[0] for t in trees[1:])
