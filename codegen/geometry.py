@@ -1338,9 +1338,10 @@ class _Search:
         lc = nums[lead].LC
         new = {k: alg.one.new(p, g.ring.one) / lc for k, p in zip(ks, nums, strict=True)}
         factor = new[ks[0]] / cs[ks[0]]
-        expr = sp.Add(*[sp.factor(c.as_expr()) * self.basis[k] for k, c in new.items()])
+        # factor_terms, not factor: no multivariate factoring (Wang's randomised algorithm)
+        expr = sp.Add(*[sp.factor_terms(c.as_expr()) * self.basis[k] for k, c in new.items()])
         el = sum((c * self.bel[k] for k, c in new.items()), alg.zero)
-        return expr, el, sp.factor(factor.as_expr())
+        return expr, el, sp.factor_terms(factor.as_expr())
 
     def exact_lambda(self, U, Wf, T2: tuple[int, ...], lam_num: float) -> object | None:
         """λ with (dU + λ dW) ∧ dz = 0 on E_{n-3} for some z supported on T2 (exact)."""
