@@ -32,7 +32,7 @@ def _progress(quiet: bool):
 
 
 def cmd_models(args) -> int:
-    from codegen.report import models_table
+    from codegen.tools.report import models_table
 
     print(models_table())
     return 0
@@ -41,7 +41,7 @@ def cmd_models(args) -> int:
 def _time_limit(args):
     """``--time-limit`` for the derivations that run inside other API calls (generate,
     ensure_package)."""
-    from codegen.derive import default_time_limit
+    from codegen.model.derive import default_time_limit
 
     if args.time_limit is None:
         return contextlib.nullcontext()
@@ -49,7 +49,7 @@ def _time_limit(args):
 
 
 def cmd_generate(args) -> int:
-    from codegen.emit import GenerateConfig, generate
+    from codegen.pipeline import GenerateConfig, generate
 
     with _time_limit(args):
         g = generate(args.spec, GenerateConfig(out=Path(args.out), chained=args.chained,
@@ -61,8 +61,8 @@ def cmd_generate(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from codegen.derive import report_table
     from codegen.errors import PropertyError
+    from codegen.model.derive import report_table
     from codegen.verify import verify
 
     try:
@@ -78,10 +78,10 @@ def cmd_verify(args) -> int:
 
 def cmd_show(args) -> int:
     import codegen
-    from codegen.report import show
+    from codegen.tools.report import show
 
     if args.geometry:
-        from codegen.report import show_geometry
+        from codegen.tools.report import show_geometry
 
         print(show_geometry(codegen.load_model(args.spec)))
         return 0
@@ -111,8 +111,8 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from codegen.errors import SpecError
-    from codegen.simulate import ensure_package, import_package, save_result, summary
-    from codegen.sweep import check_horizon, check_output
+    from codegen.tools.simulate import ensure_package, import_package, save_result, summary
+    from codegen.tools.sweep import check_horizon, check_output
 
     check_horizon(args.T, args.dt)  # what is given; the spec's defaults are checked later
     if args.out:
@@ -142,7 +142,7 @@ def cmd_simulate(args) -> int:
     if args.out:
         print(f"wrote {save_result(res, args.out)}")
     if args.plot:
-        from codegen.figures import write_figures
+        from codegen.tools.figures import write_figures
 
         ablation = None
         if not args.no_ablation:
@@ -164,8 +164,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from codegen.simulate import ensure_package
-    from codegen.sweep import check_arguments, check_output, sweep
+    from codegen.tools.simulate import ensure_package
+    from codegen.tools.sweep import check_arguments, check_output, sweep
 
     check_arguments(args.runs, T=args.T, dt=args.dt, seed=args.seed, workers=args.workers)
     if args.out:
@@ -224,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Lie brackets, distributions, involutivity, transform found")
     p.set_defaults(fn=cmd_show)
 
-    from codegen.simulate import TARGET_RULES
+    from codegen.tools.simulate import TARGET_RULES
 
     target_help = "bundled model name, spec .toml or generated package directory (below)"
     p = sub.add_parser("simulate", help="closed-loop simulation (generates first if needed)",

@@ -172,7 +172,7 @@ def machine_info() -> dict:
 
 def make_package(workdir: Path, name: str = "unicycle") -> tuple[Path, dict]:
     """A fresh compiled package of ``name`` from the current code (not ``generated/``)."""
-    from codegen.emit import GenerateConfig, generate
+    from codegen.pipeline import GenerateConfig, generate
 
     g = generate(name, GenerateConfig(out=workdir))
     if not g.compiled:
@@ -203,7 +203,7 @@ def sympy_closed_loop(name: str = "unicycle"):
     import sympy as sp
 
     import codegen
-    from codegen.control_law import control_law
+    from codegen.laws.paper import control_law
 
     d = codegen.derive(name)
     law = control_law(d)
@@ -575,7 +575,7 @@ def trailer_spec(k: int) -> str:
 def _worker_generate(spec: str, out: str) -> None:
     """Child process of section 3: generate once, cold, print timings as JSON."""
     t0 = time.perf_counter()
-    import codegen.emit as emit
+    import codegen.pipeline as emit
 
     t_import = time.perf_counter() - t0
     real = emit.derive
@@ -765,7 +765,7 @@ def _gen_row(label: str, r: dict, stage_cols: list[str]) -> list:
 def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
     from concurrent.futures import ProcessPoolExecutor
 
-    from codegen.sweep import sweep
+    from codegen.tools.sweep import sweep
 
     runs = 50 if quick else 1000
     workers = os.cpu_count() or 1
@@ -869,7 +869,7 @@ def main(argv: list[str] | None = None) -> int:
     pkg = pkg_dir = None
     try:
         if any(k in only for k in ("1", "2", "4")):
-            from codegen.simulate import import_package
+            from codegen.tools.simulate import import_package
 
             if args.package is not None:
                 pkg_dir = args.package.resolve()

@@ -5,9 +5,9 @@ Systems* (J. Robotic Systems, 2001).
 Public API: :func:`list_models`, :func:`load_model`, :func:`derive`.
 """
 
-from .derive import Derivation, derive
-from .errors import CodegenError, ExpressionError, PropertyError, SpecError
-from .spec import ModelSpec, list_models, load_model
+from codegen.errors import CodegenError, ExpressionError, PropertyError, SpecError
+from codegen.model.derive import Derivation, derive
+from codegen.spec.reader import ModelSpec, list_models, load_model
 
 __version__ = "0.1.0"
 

@@ -12,8 +12,8 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-from .derive import Derivation, current_time_limit, derive
-from .spec import ModelSpec
+from codegen.model.derive import Derivation, current_time_limit, derive
+from codegen.spec.reader import ModelSpec
 
 
 def verify(spec: ModelSpec | str, chained: str = "spec", *,
@@ -24,8 +24,8 @@ def verify(spec: ModelSpec | str, chained: str = "spec", *,
     A failed check is a row of ``d.checks`` (``d.ok`` is False); a stage that cannot go on
     raises :class:`~codegen.errors.PropertyError` whose ``checks`` are the rows so far.
     """
-    from .emit import law_stage
-    from .stepsize import step_checks
+    from codegen.numeric.stepsize import step_checks
+    from codegen.pipeline import law_stage
 
     say = progress or (lambda _msg: None)
     seconds = current_time_limit() if time_limit is None else time_limit

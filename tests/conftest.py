@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 import codegen
-from codegen.emit import GenerateConfig, generate
+from codegen.pipeline import GenerateConfig, generate
 
 #: Models to leave out of the generated-code loops if their generation ever gets too slow
 #: for CI (their derivation and property checks still run in tests/test_models.py).

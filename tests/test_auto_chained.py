@@ -7,8 +7,8 @@ from conftest import HEAVY_MODELS  # noqa: E402
 
 import cli
 import codegen
-from codegen.emit import GenerateConfig, generate
-from codegen.simulate import import_package
+from codegen.pipeline import GenerateConfig, generate
+from codegen.tools.simulate import import_package
 
 TWO_INPUT = [n for n in codegen.list_models() if codegen.load_model(n).m == 2
              and n not in HEAVY_MODELS]

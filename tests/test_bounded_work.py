@@ -25,9 +25,7 @@ import pytest
 import sympy as sp
 
 import codegen
-from codegen import expr as expr_module
-from codegen.derive import DEFAULT_TIME_LIMIT, default_time_limit, derive
-from codegen.emit import GenerateConfig, generate
+import codegen.spec.expr as expr_module
 from codegen.errors import (
     ArgumentError,
     ExpressionError,
@@ -36,7 +34,9 @@ from codegen.errors import (
     TimeLimitError,
     hard_limit,
 )
-from codegen.sweep import SweepResult, check_arguments, check_horizon, check_output, sweep
+from codegen.model.derive import DEFAULT_TIME_LIMIT, default_time_limit, derive
+from codegen.pipeline import GenerateConfig, generate
+from codegen.tools.sweep import SweepResult, check_arguments, check_horizon, check_output, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 UNICYCLE = (ROOT / "codegen/models/unicycle.toml").read_text()
@@ -218,7 +218,7 @@ def test_debug_shows_the_recursion_traceback(nested, tmp_path):
 @pytest.mark.parametrize("exc", [RecursionError("maximum recursion depth exceeded"),
                                  MemoryError(), OverflowError("int too large")])
 def test_resource_errors_in_a_stage_name_the_stage(exc, monkeypatch):
-    derive_module = importlib.import_module("codegen.derive")  # codegen.derive: the function
+    derive_module = importlib.import_module("codegen.model.derive")  # codegen.derive: the function
 
     def boom(*args, **kw):
         raise exc
@@ -422,7 +422,7 @@ def test_sweep_where_every_run_diverges_writes_the_results_and_exits_1(wild_pack
 
 @pytest.mark.parametrize("verb", ["simulate", "sweep"])
 def test_target_rules_in_the_help(verb):
-    from codegen.simulate import TARGET_RULES
+    from codegen.tools.simulate import TARGET_RULES
 
     res = cli(verb, "--help")
     assert res.returncode == 0

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.emit import GenerateConfig, generate
-from codegen.simulate import import_package
-from codegen.spec import MODELS_DIR
+from codegen.pipeline import GenerateConfig, generate
+from codegen.spec.reader import MODELS_DIR
+from codegen.tools.simulate import import_package
 
 CC = shutil.which("cc")
 CFLAGS = ["-O2", "-std=c99", "-Wall", "-Werror"]

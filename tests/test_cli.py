@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cli
-from codegen.simulate import load_result
+from codegen.tools.simulate import load_result
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import codegen
-from codegen.control_law import control_law
-from codegen.simulate import import_package
-from codegen.spec import MODELS_DIR
-from codegen.to_casadi import build_casadi
+from codegen.laws.paper import control_law
+from codegen.numeric.functions import build_casadi
+from codegen.spec.reader import MODELS_DIR
+from codegen.tools.simulate import import_package
 
 N_POINTS = 200
 RTOL = 1e-10

@@ -20,10 +20,10 @@ import sympy as sp
 
 import cli
 import codegen
-from codegen.chained import chained_form, find_target
 from codegen.errors import PropertyError
-from codegen.reduction import choose_basis, reduce_dynamics, rref_basis
-from codegen.symbolic import rank_deficient_set
+from codegen.model.chained import chained_form, find_target
+from codegen.model.reduction import choose_basis, reduce_dynamics, rref_basis
+from codegen.symbolic.core import rank_deficient_set
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "tests" / "models"
@@ -145,7 +145,7 @@ def test_car_basis_from_J_has_full_rank_where_the_spec_basis_is_undefined():
 
 def test_basis_choice_does_not_depend_on_the_hash_seed():
     code = ("import codegen, sympy as sp\n"
-            "from codegen.reduction import choose_basis\n"
+            "from codegen.model.reduction import choose_basis\n"
             "for n in ['tests/models/com_offset.toml', 'car']:\n"
             "    s = codegen.load_model(n)\n"
             "    print(sp.srepr(choose_basis(s.J, s.q, s.angles).S))\n")

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import codegen
-from codegen.emit import GENERATED_BY, GenerateConfig, generate
-from codegen.simulate import RESULT_KEYS, import_package
-from codegen.spec import MODELS_DIR
+from codegen.pipeline import GENERATED_BY, GenerateConfig, generate
+from codegen.spec.reader import MODELS_DIR
+from codegen.tools.simulate import RESULT_KEYS, import_package
 
 REPO = Path(__file__).resolve().parent.parent
 GOLDEN = REPO / "generated" / "unicycle"

@@ -19,9 +19,9 @@ import sympy as sp
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-import codegen.expr as expr_module
+import codegen.spec.expr as expr_module
 from codegen.errors import ExpressionError, SpecError
-from codegen.expr import (
+from codegen.spec.expr import (
     CONSTANTS,
     FUNCTIONS,
     MAX_DEPTH,

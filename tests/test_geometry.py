@@ -16,7 +16,7 @@ import pytest
 import sympy as sp
 
 from codegen.errors import PropertyError
-from codegen.geometry import (
+from codegen.model.geometry import (
     ChainedHints,
     GeometryReport,
     ad,

@@ -9,7 +9,7 @@ import sympy as sp
 
 import codegen
 from codegen.errors import PropertyError
-from codegen.regressor import _rank_check, base_value
+from codegen.model.regressor import _rank_check, base_value
 
 MODELS = Path(__file__).resolve().parent / "models"
 
@@ -56,7 +56,7 @@ def test_dependency_not_through_a_monomial_is_refused(tmp_path):
 
 
 def test_scalar_gamma_sizes_itself_to_the_base_parameters(wheel):
-    from codegen.control_law import control_law
+    from codegen.laws.paper import control_law
 
     law = control_law(wheel)
     assert law.gains.Gamma_inv.shape == (2, 2)

@@ -18,23 +18,23 @@ import numpy as np
 import pytest
 
 import codegen
-from codegen import simulate as simulate_mod
-from codegen.emit import GENERATED_BY, GenerateConfig, Generated, generate
+import codegen.tools.simulate as simulate_mod
 from codegen.errors import SpecError
-from codegen.simulate import (
-    TARGET_RULES,
-    ensure_package,
-    import_package,
-    library_sha256,
-    read_metadata,
-)
-from codegen.spec import MODELS_DIR, load_model
-from codegen.to_casadi import (
+from codegen.numeric.functions import (
     STEP_BAD_DT,
     STEP_BAD_INPUT,
     STEP_EVAL_FAILED,
     STEP_NOT_FINITE,
     STEP_OK,
+)
+from codegen.pipeline import GENERATED_BY, GenerateConfig, Generated, generate
+from codegen.spec.reader import MODELS_DIR, load_model
+from codegen.tools.simulate import (
+    TARGET_RULES,
+    ensure_package,
+    import_package,
+    library_sha256,
+    read_metadata,
 )
 
 UNICYCLE_TOML = MODELS_DIR / "unicycle.toml"
@@ -368,7 +368,7 @@ def no_generate(monkeypatch):
         calls.append(Path(cfg.out) / spec.name)
         return Generated(path=Path(cfg.out) / spec.name, compiled=True)
 
-    monkeypatch.setattr("codegen.emit.generate", fake)
+    monkeypatch.setattr("codegen.pipeline.generate", fake)
     return calls
 
 

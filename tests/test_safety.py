@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen.emit import GenerateConfig, generate
-from codegen.simulate import import_package
+from codegen.pipeline import GenerateConfig, generate
+from codegen.tools.simulate import import_package
 
 ROOT = Path(__file__).resolve().parents[1]
 

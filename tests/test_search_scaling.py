@@ -16,8 +16,8 @@ import sympy as sp
 import cli
 import codegen
 from codegen.errors import PropertyError
-from codegen.geometry import _short, accessibility, analyze, find_chained_hints
-from codegen.report import show, show_geometry
+from codegen.model.geometry import _short, accessibility, analyze, find_chained_hints
+from codegen.tools.report import show, show_geometry
 
 MODELS = Path(__file__).parent / "models"
 DISK = MODELS / "rolling_disk.toml"

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codegen.emit import GenerateConfig, generate
-from codegen.regressor import must_be_positive
-from codegen.simulate import import_package, summary, unphysical_estimates
-from codegen.spec import MODELS_DIR
-from codegen.sweep import draw_cases, sweep
+from codegen.model.regressor import must_be_positive
+from codegen.pipeline import GenerateConfig, generate
+from codegen.spec.reader import MODELS_DIR
+from codegen.tools.simulate import import_package, summary, unphysical_estimates
+from codegen.tools.sweep import draw_cases, sweep
 
 
 def test_which_base_parameters_must_be_positive(derived):

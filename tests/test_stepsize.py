@@ -20,11 +20,11 @@ import pytest
 
 import cli
 import codegen
-from codegen import stepsize
-from codegen.control_law import control_law
-from codegen.emit import GenerateConfig, generate
-from codegen.simulate import import_package
-from codegen.to_casadi import build_casadi
+from codegen.laws.paper import control_law
+from codegen.numeric import stepsize
+from codegen.numeric.functions import build_casadi
+from codegen.pipeline import GenerateConfig, generate
+from codegen.tools.simulate import import_package
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "tests" / "models" / "small_inertia.toml"

@@ -5,9 +5,9 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from codegen.emit import GenerateConfig, generate
-from codegen.simulate import import_package
-from codegen.sweep import draw_cases, sweep
+from codegen.pipeline import GenerateConfig, generate
+from codegen.tools.simulate import import_package
+from codegen.tools.sweep import draw_cases, sweep
 
 
 @pytest.fixture(scope="module")

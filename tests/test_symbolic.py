@@ -8,7 +8,7 @@ import random
 from sympy.core import random as sympy_random
 
 import codegen
-from codegen.symbolic import SYMPY_SEED, fixed_sympy_random
+from codegen.symbolic.core import SYMPY_SEED, fixed_sympy_random
 
 
 def test_fixed_sympy_random_seeds_and_restores():
@@ -23,7 +23,7 @@ def test_fixed_sympy_random_seeds_and_restores():
 def test_every_derivation_starts_from_the_same_sympy_random_state(monkeypatch):
     """Wang's factoring inside trigsimp draws from this generator: the same start makes
     the same spec take the same path (and time) in every run, whatever ran before."""
-    derive_module = importlib.import_module("codegen.derive")  # the module, not derive()
+    derive_module = importlib.import_module("codegen.model.derive")  # the module, not derive()
     seen = []
     real = derive_module.reduce_dynamics
 

@@ -12,8 +12,8 @@ import sympy as sp
 from conftest import GENERATED_MODELS as MODELS  # noqa: E402
 
 from codegen.errors import GenerationError
-from codegen.simulate import import_package
-from codegen.to_casadi import Translator
+from codegen.numeric.functions import Translator
+from codegen.tools.simulate import import_package
 
 RTOL = 1e-10
 

@@ -15,10 +15,10 @@ import pytest
 
 import codegen
 from codegen import escape
-from codegen.emit import GenerateConfig, generate
 from codegen.errors import GenerationError, SpecError
-from codegen.names import name_problem
-from codegen.spec import MODELS_DIR
+from codegen.pipeline import GenerateConfig, generate
+from codegen.spec.names import name_problem
+from codegen.spec.reader import MODELS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 UNICYCLE = (MODELS_DIR / "unicycle.toml").read_text()
@@ -90,7 +90,7 @@ def test_hostile_text_imports_and_runs_nothing(hostile_package, tmp_path):
     canary = tmp_path / "canary"
     code = (f"CANARY = {str(canary)!r}\n"
             "import builtins; builtins.CANARY = CANARY\n"
-            "from codegen.simulate import import_package\n"
+            "from codegen.tools.simulate import import_package\n"
             f"pkg = import_package({str(hostile_package)!r})\n"
             "print(repr(pkg.metadata['summary']))\n"
             "print(pkg.__doc__.splitlines()[0])\n")
@@ -131,7 +131,7 @@ def test_summary_with_backslash_imports(tmp_path):
     spec.write_text(with_summary("robot at C:\\Nav\\robot"))
     pkg_dir = generate(str(spec), GenerateConfig(out=tmp_path / "out", compile=False)).path
     res = subprocess.run([sys.executable, "-W", "error::SyntaxWarning", "-W", "error::DeprecationWarning", "-c",
-                          "from codegen.simulate import import_package; "
+                          "from codegen.tools.simulate import import_package; "
                           f"print(import_package({str(pkg_dir)!r}).metadata['summary'])"],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr
@@ -221,7 +221,7 @@ def renamed_unicycle(tmp_path: Path) -> Path:
 
 
 def test_unknown_and_coordinate_named_like_gains_do_not_merge(tmp_path, shared_package):
-    from codegen.simulate import import_package
+    from codegen.tools.simulate import import_package
 
     spec = renamed_unicycle(tmp_path)
     d = codegen.derive(str(spec))

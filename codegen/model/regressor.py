@@ -14,10 +14,17 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .errors import PropertyError, SpecError
-from .reduction import Check
-from .skew import SkewForm
-from .symbolic import free_symbols_sorted, poly_coeffs, sample_points, simp, simp_matrix, zero_test
+from codegen.errors import PropertyError, SpecError
+from codegen.model.reduction import Check
+from codegen.model.skew import SkewForm
+from codegen.symbolic.core import (
+    free_symbols_sorted,
+    poly_coeffs,
+    sample_points,
+    simp,
+    simp_matrix,
+    zero_test,
+)
 
 
 @dataclass(frozen=True)

@@ -26,14 +26,14 @@ from pathlib import Path
 import casadi as ca
 import jinja2
 
-from . import __version__, escape
-from .control_law import ControlLaw, control_law
-from .derive import Derivation, current_time_limit, derive, describe_size
-from .errors import GenerationError, OverBudget, ResourceError, TimeLimitError, hard_limit
-from .regressor import base_value, must_be_positive
-from .spec import ModelSpec, load_model
-from .symbolic import fixed_sympy_random
-from .to_casadi import CasadiModel, build_casadi
+from codegen import __version__, escape
+from codegen.errors import GenerationError, OverBudget, ResourceError, TimeLimitError, hard_limit
+from codegen.laws.paper import ControlLaw, control_law
+from codegen.model.derive import Derivation, current_time_limit, derive, describe_size
+from codegen.model.regressor import base_value, must_be_positive
+from codegen.numeric.functions import CasadiModel, build_casadi
+from codegen.spec.reader import ModelSpec, load_model
+from codegen.symbolic.core import fixed_sympy_random
 
 CHUNK = 1000
 GENERATED_BY = f"nhcodegen {__version__}"
@@ -124,7 +124,7 @@ def metadata(d: Derivation, law: ControlLaw, cm: CasadiModel) -> dict:
     closed loop could not be linearised), which ``simulate`` warns about; ``state_names``
     name the entries of the closed-loop state x = [q, v, theta_hat, e_w].
     """
-    from .stepsize import estimate_step_size, state_names
+    from codegen.numeric.stepsize import estimate_step_size, state_names
 
     spec = d.spec
     try:

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from .errors import SpecError
-from .escape import printable_ascii
-from .expr import parse_expr, parse_matrix
-from .names import name_problem
+from codegen.errors import SpecError
+from codegen.escape import printable_ascii
+from codegen.spec.expr import parse_expr, parse_matrix
+from codegen.spec.names import name_problem
 
-MODELS_DIR = Path(__file__).resolve().parent / "models"
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 
 HEAT_KINDS = ("norm2_sin", "sin_sum", "tanh_sum")

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .errors import PropertyError, SpecError
-from .geometry import Normalisation, accessibility
-from .reduction import Check, Reduced
-from .symbolic import (
+from codegen.errors import PropertyError, SpecError
+from codegen.model.geometry import Normalisation, accessibility
+from codegen.model.reduction import Check, Reduced
+from codegen.symbolic.core import (
     RankSet,
     exact_normal,
     expand_multiples,
@@ -268,7 +268,7 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
         if m != 2:
             raise SpecError(src, "chained", f"the automatic search is for two inputs (m = {m});"
                             " give T1 and chains in the [chained] table")
-        from .geometry import find_chained_hints
+        from codegen.model.geometry import find_chained_hints
 
         hints = find_chained_hints(q, S, spec.angles, model=src)
         h1, h2 = hints.h1, hints.h2

@@ -42,11 +42,11 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .control_law import ControlLaw
-from .derive import Derivation
-from .reduction import Check
-from .regressor import base_value
-from .to_casadi import CasadiModel, build_casadi
+from codegen.laws.paper import ControlLaw
+from codegen.model.derive import Derivation
+from codegen.model.reduction import Check
+from codegen.model.regressor import base_value
+from codegen.numeric.functions import CasadiModel, build_casadi
 
 #: |hλ| where RK4's stability region ends on the negative real axis
 RK4_REAL_LIMIT = 2.785293563405282
@@ -378,7 +378,7 @@ def closed_loop_run(d: Derivation, law: ControlLaw, cm: CasadiModel, T: float | 
 def step_checks(d: Derivation, law: ControlLaw | None = None,
                 cm: CasadiModel | None = None) -> tuple[Check, ...]:
     """The two checks of ``verify``: the step size and the closed-loop run."""
-    from .control_law import control_law
+    from codegen.laws.paper import control_law
 
     law = law if law is not None else control_law(d)
     cm = cm if cm is not None else build_casadi(law, d.spec.name)

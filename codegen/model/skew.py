@@ -6,11 +6,11 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .errors import SpecError
-from .names import Gain
-from .reduction import Check
-from .symbolic import simp, simp_matrix, zero_test
-from .transformed import Transformed
+from codegen.errors import SpecError
+from codegen.model.reduction import Check
+from codegen.model.transformed import Transformed
+from codegen.spec.names import Gain
+from codegen.symbolic.core import simp, simp_matrix, zero_test
 
 
 @dataclass(frozen=True)
@@ -96,14 +96,14 @@ def skew_form(tr: Transformed) -> SkewForm:
     Z = simp_matrix(Psi * ch.X)
     zs = tuple(sp.Symbol(f"z{i + 1}", real=True) for i in range(n))
     xs = sp.Matrix(sp.symbols(f"_x1:{n + 1}", real=True))
-    from .chained import chained_field
+    from codegen.model.chained import chained_field
 
     Xz = Psi.inv() * sp.Matrix(zs)
     F = chained_field(xs, ch.u, ch.chains)
     Zfield = (Psi * F.subs(dict(zip(xs, Xz, strict=True)))).applyfunc(sp.expand)
     Lh1_end = tuple(sp.expand(Zfield[c[-1]].coeff(ch.u[0])) for c in ch.chains)
     M3, C3, G3, B3 = tr.M2, tr.C2, tr.G2, tr.B2
-    from .reduction import time_derivative
+    from codegen.model.reduction import time_derivative
 
     M3dot = time_derivative(M3, red.q, red.qdot)
     N = simp_matrix(M3dot - 2 * C3)

@@ -39,7 +39,7 @@ from sympy import QQ
 from sympy.polys.fields import FracElement
 from sympy.polys.matrices import DomainMatrix
 
-from .errors import PropertyError
+from codegen.errors import PropertyError
 
 __all__ = [
     "Accessibility",

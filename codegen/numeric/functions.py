@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from .control_law import ControlLaw
-from .errors import GenerationError
+from codegen.errors import GenerationError
+from codegen.laws.paper import ControlLaw
 
 _UNARY = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,

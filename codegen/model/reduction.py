@@ -8,9 +8,9 @@ from itertools import combinations
 import numpy as np
 import sympy as sp
 
-from .errors import PropertyError
-from .spec import ModelSpec
-from .symbolic import (
+from codegen.errors import PropertyError
+from codegen.spec.reader import ModelSpec
+from codegen.symbolic.core import (
     RankSet,
     exact_normal,
     expand_multiples,

@@ -13,7 +13,7 @@ from types import ModuleType
 
 import numpy as np
 
-from .errors import SpecError
+from codegen.errors import SpecError
 
 RESULT_KEYS = ("t", "q", "v", "Z", "u", "tau", "theta_hat", "e_w", "V")
 
@@ -118,7 +118,7 @@ def library_sha256(pkg: str | Path, name: str) -> str | None:
     loader may answer for that one: the answer then differs and the caller regenerates."""
     import casadi as ca
 
-    from .to_casadi import sha256_from_info
+    from codegen.numeric.functions import sha256_from_info
 
     lib = Path(pkg) / f"{name}_functions.so"
     if not lib.is_file():
@@ -134,8 +134,8 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
                    progress: Callable[[str], None] | None = None) -> Path:
     """The package directory for TARGET by :data:`TARGET_RULES`: an existing package as it
     is; for a spec its package in OUT/NAME, regenerated unless it is up to date."""
-    from .emit import GENERATED_BY, GenerateConfig, generate
-    from .spec import MODELS_DIR, load_model
+    from codegen.pipeline import GENERATED_BY, GenerateConfig, generate
+    from codegen.spec.reader import MODELS_DIR, load_model
 
     spec_file: str | Path
     if not is_path_target(target) and (MODELS_DIR / f"{target}.toml").is_file():

@@ -64,7 +64,7 @@ from fractions import Fraction
 
 import sympy as sp
 
-from .errors import ExpressionError, OverBudget, hard_limit
+from codegen.errors import ExpressionError, OverBudget, hard_limit
 
 __all__ = [
     "CONSTANTS",

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .chained_coords import in_chained_coordinates
-from .derive import Derivation
-from .spec import ModelSpec, list_models, load_model
+from codegen.model.chained_coords import in_chained_coordinates
+from codegen.model.derive import Derivation
+from codegen.spec.reader import ModelSpec, list_models, load_model
 
 SHOWABLE = ("S", "T1", "T2", "Psi", "Z", "M1", "C1", "G1", "B1", "M3", "C3", "G3", "B3", "Phi",
             "Y0", "theta", "u_d", "tau", "domain")
@@ -28,7 +28,7 @@ def models_table() -> str:
 
 
 def _objects(d: Derivation) -> dict:
-    from .control_law import control_law
+    from codegen.laws.paper import control_law
 
     law = control_law(d)
     tau = sp.Symbol("B3^+") * (sp.Symbol("Phi") * sp.Symbol("theta_hat") + sp.Symbol("Y0")
@@ -52,7 +52,7 @@ def show(d: Derivation, what: list[str] | None = None, latex: bool = False,
     With ``chained_coords`` the dynamics matrices are printed in Z and u (as the paper's
     eqs. 57-58) when T1 inverts in closed form.
     """
-    from .errors import SpecError
+    from codegen.errors import SpecError
 
     keys = what or list(SHOWABLE)
     for k in keys:
@@ -103,10 +103,10 @@ def show_geometry(spec: ModelSpec) -> str:
     """Lie brackets, distribution ranks, involutivity; the spec's transform when it gives
     one (h1, h2 or T1), and what the automatic search (``--chained auto``) finds, with the
     normalisation of its h1, h2 and its effect on Z."""
-    from .chained import construct_from_h, generator_of
-    from .errors import CodegenError
-    from .geometry import accessibility, analyze, find_chained_hints
-    from .reduction import reduce_dynamics
+    from codegen.errors import CodegenError
+    from codegen.model.chained import construct_from_h, generator_of
+    from codegen.model.geometry import accessibility, analyze, find_chained_hints
+    from codegen.model.reduction import reduce_dynamics
 
     red = reduce_dynamics(spec)
     n = len(red.q)

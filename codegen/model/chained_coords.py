@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .derive import Derivation
-from .symbolic import simp
+from codegen.model.derive import Derivation
+from codegen.symbolic.core import simp
 
 
 def invert_T1(d: Derivation) -> dict | None:

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .derive import Derivation
-from .errors import SpecError
-from .names import Gain
-from .regressor import gamma_matrix
-from .symbolic import simp, simp_matrix
+from codegen.errors import SpecError
+from codegen.model.derive import Derivation
+from codegen.model.regressor import gamma_matrix
+from codegen.spec.names import Gain
+from codegen.symbolic.core import simp, simp_matrix
 
 
 @dataclass(frozen=True)
@@ -242,8 +242,8 @@ def _chained_versions(d: Derivation, Bplus: sp.Matrix):
     The controller computes Z and u anyway, and these forms are much smaller (for the
     unicycle M3 is [[I0 + m0 z2², m0 z2], [m0 z2, m0]] instead of a trigonometric sum).
     """
-    from .chained_coords import in_chained_coordinates, invert_T1
-    from .symbolic import zero_test
+    from codegen.model.chained_coords import in_chained_coordinates, invert_T1
+    from codegen.symbolic.core import zero_test
 
     if len(d.q) > MAX_N_CHAINED_COORDS:
         return None, None, None

@@ -30,7 +30,7 @@ import unicodedata
 
 import sympy as sp
 
-from .expr import CONSTANTS, FUNCTIONS
+from codegen.spec.expr import CONSTANTS, FUNCTIONS
 
 #: longest accepted name; model names also become file, module and C identifier prefixes
 MAX_NAME_LENGTH = 64

@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
-from .chained import ChainedForm, chained_form
-from .errors import (
+from codegen.errors import (
     ArgumentError,
     OverBudget,
     PropertyError,
@@ -22,12 +21,13 @@ from .errors import (
     TimeLimitError,
     hard_limit,
 )
-from .reduction import Check, Reduced, reduce_dynamics
-from .regressor import BaseParam, Regressor, regressor
-from .skew import SkewForm, skew_form
-from .spec import ModelSpec, load_model
-from .symbolic import fixed_sympy_random, sample_points
-from .transformed import Transformed, transform_dynamics
+from codegen.model.chained import ChainedForm, chained_form
+from codegen.model.reduction import Check, Reduced, reduce_dynamics
+from codegen.model.regressor import BaseParam, Regressor, regressor
+from codegen.model.skew import SkewForm, skew_form
+from codegen.model.transformed import Transformed, transform_dynamics
+from codegen.spec.reader import ModelSpec, load_model
+from codegen.symbolic.core import fixed_sympy_random, sample_points
 
 #: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
 #: says otherwise (the bundled models take a few seconds to about a minute)

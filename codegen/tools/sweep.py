@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ArgumentError, SpecError
-from .simulate import PROJECTION_HINT
+from codegen.errors import ArgumentError, SpecError
+from codegen.tools.simulate import PROJECTION_HINT
 
 _CACHE: dict = {}
 _BLOW_UP = 1e8  # the bound simulate() calls a divergence
@@ -159,7 +159,7 @@ def check_arguments(runs: int, *, T: float, dt: float, seed: int = 0,
 def _package(path: str):
     mod = _CACHE.get(path)
     if mod is None:
-        from .simulate import import_package
+        from codegen.tools.simulate import import_package
 
         mod = import_package(path)
         _CACHE[path] = mod

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .chained import ChainedForm
-from .reduction import time_derivative
-from .symbolic import simp_matrix
+from codegen.model.chained import ChainedForm
+from codegen.model.reduction import time_derivative
+from codegen.symbolic.core import simp_matrix
 
 
 @dataclass(frozen=True)
