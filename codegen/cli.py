@@ -1,0 +1,347 @@
+"""nhcodegen command line: models, generate, verify, show, simulate, sweep.
+
+Only parses arguments and calls the public API of ``codegen``. Exit codes: 0 ok, 1 a
+property check failed (or a simulation diverged), 2 bad input or usage; every error is one
+line on stderr (``--debug`` shows the traceback).
+
+Three ways in, one parser: the console script ``nhcodegen``, ``python -m codegen`` and, in a
+source checkout, ``python cli.py`` (a shim over :func:`main`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import time
+from pathlib import Path
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (argparse prints the usage first), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _progress(quiet: bool):
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(f"[{time.perf_counter() - t0:6.2f} s] {msg}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def cmd_models(args: argparse.Namespace) -> int:
+    from codegen.tools.report import models_table
+
+    print(models_table())
+    return 0
+
+
+def _time_limit(args: argparse.Namespace):
+    """``--time-limit`` for the derivations that run inside other API calls (generate,
+    ensure_package)."""
+    from codegen.model.derive import default_time_limit
+
+    if args.time_limit is None:
+        return contextlib.nullcontext()
+    return default_time_limit(args.time_limit)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from codegen.pipeline import GenerateConfig, generate
+
+    with _time_limit(args):
+        g = generate(args.spec, GenerateConfig(out=Path(args.out), chained=args.chained,
+                                               compile=not args.no_compile),
+                     progress=_progress(args.quiet))
+    stages = ", ".join(f"{k} {v:.2f} s" for k, v in g.timings.items())
+    print(f"wrote {g.path} ({'compiled' if g.compiled else 'not compiled'}; {stages})")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from codegen.errors import PropertyError
+    from codegen.model.derive import report_table
+    from codegen.verify import verify
+
+    try:
+        d = verify(args.spec, chained=args.chained, progress=_progress(args.quiet),
+                   time_limit=args.time_limit)
+    except PropertyError as exc:
+        if exc.checks:  # the table so far, the failed row last; the error line follows
+            print(report_table(exc.checks))
+        raise
+    print(d.report())
+    return 0 if d.ok else 1
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    import codegen
+    from codegen.tools.report import show
+
+    if args.geometry:
+        from codegen.tools.report import show_geometry
+
+        print(show_geometry(codegen.load_model(args.spec)))
+        return 0
+    d = codegen.derive(args.spec, chained=args.chained, progress=_progress(args.quiet),
+                       time_limit=args.time_limit)
+    what = [w.strip() for w in args.what.split(",")] if args.what else None
+    print(show(d, what=what, latex=args.latex, chained_coords=args.z))
+    return 0
+
+
+def _parse_p(items: list[str]) -> dict:
+    from codegen.errors import SpecError
+
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise SpecError("--p", it, "expected NAME=VALUE")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise SpecError("--p", k, f"{v!r} is not a number") from None
+    return out
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from codegen.errors import SpecError
+    from codegen.tools.simulate import ensure_package, import_package, save_result, summary
+    from codegen.tools.sweep import check_horizon, check_output
+
+    check_horizon(args.T, args.dt)  # what is given; the spec's defaults are checked later
+    if args.out:
+        check_output(args.out, (".npz", ".csv"))
+    pv = _parse_p(args.p)
+    say = _progress(args.quiet)
+    with _time_limit(args):
+        pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=say)
+    pkg = import_package(pkg_dir)
+    for k in pv:
+        if k not in pkg.P_NAMES:
+            raise SpecError("--p", k, f"unknown parameter; known: {', '.join(pkg.P_NAMES)}")
+    say(f"simulating {pkg.metadata['name']} ({'compiled' if pkg.compiled else 'serialized'})")
+    dist = None if args.no_disturbance else "paper"
+    try:
+        res = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed, disturbance=dist,
+                           p=pv or None, sampled=args.sampled)
+    except pkg.SimulationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    res = dict(res)
+    res["theta_base"] = np.asarray(pkg.functions["theta_base"](res["theta"], res["p"])).ravel()
+    print(summary(res, pkg.metadata))
+    if args.out:
+        print(f"wrote {save_result(res, args.out)}")
+    if args.plot:
+        from codegen.tools.figures import write_figures
+
+        ablation = None
+        if not args.no_ablation:
+            say("ablation runs")
+            base = dict(pv)
+            ablation = {"paper law": res}
+            ablation["adaptation off"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
+                                                      disturbance="paper",
+                                                      p={**base, "adapt_scale": 0.0},
+                                                      sampled=args.sampled)
+            ablation["no sliding term"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
+                                                       disturbance="paper",
+                                                       p={**base, "sliding_scale": 0.0},
+                                                       sampled=args.sampled)
+        files = write_figures(res, pkg.metadata, args.plot, ablation=ablation)
+        print(f"wrote {len(files)} figures to {args.plot}: "
+              + ", ".join(f.name for f in files))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from codegen.tools.simulate import ensure_package
+    from codegen.tools.sweep import check_arguments, check_output, sweep
+
+    check_arguments(args.runs, T=args.T, dt=args.dt, seed=args.seed, workers=args.workers)
+    if args.out:
+        check_output(args.out)
+    with _time_limit(args):
+        pkg_dir = ensure_package(args.target, out=args.gen_dir,
+                                 progress=_progress(args.quiet))
+    res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
+                workers=args.workers)
+    print(res.summary())
+    if args.out:
+        print(f"wrote {res.save(args.out)}")
+    return 1 if res.diverged.any() else 0
+
+
+def _add_time_limit(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="time budget of the derivation (default 600 s); past it the "
+                   "stage that was running is named and nothing is written")
+
+
+def _add_common(p: argparse.ArgumentParser,
+                spec_help: str = "bundled model name or path to a spec .toml") -> None:
+    p.add_argument("spec", metavar="SPEC|NAME", help=spec_help)
+    p.add_argument("--chained", choices=("spec", "auto"), default="spec",
+                   help="chained transform from the spec (default) or automatic search")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    _add_time_limit(p)
+
+
+def _add_model_verbs(sub) -> None:
+    """models, generate, verify, show: the verbs on a spec."""
+    p = sub.add_parser("models", help="list the bundled models")
+    p.set_defaults(fn=cmd_models)
+
+    p = sub.add_parser("generate", help="generate the controller package")
+    _add_common(p)
+    p.add_argument("--out", default="generated", help="output directory (default generated/)")
+    p.add_argument("--no-compile", action="store_true",
+                   help="skip the C compiler (serialized CasADi functions only)")
+    p.set_defaults(fn=cmd_generate)
+
+    p = sub.add_parser("verify", help="run every property check and print the table")
+    _add_common(p)
+    p.set_defaults(fn=cmd_verify)
+
+    p = sub.add_parser("show", help="print S, T1, T2, Psi, Z, M3, C3, G3, B3, Phi, u_d, tau")
+    _add_common(p)
+    p.add_argument("--latex", action="store_true", help="LaTeX instead of pretty-printing")
+    p.add_argument("--what", help="comma-separated subset, e.g. M3,C3,Phi")
+    p.add_argument("--z", action="store_true",
+                   help="dynamics in chained coordinates Z, u (when T1 inverts in closed form)")
+    p.add_argument("--geometry", action="store_true",
+                   help="Lie brackets, distributions, involutivity, transform found")
+    p.set_defaults(fn=cmd_show)
+
+
+def _add_run_verbs(sub) -> None:
+    """simulate, sweep: the verbs on a package (generated first if needed)."""
+    from codegen.tools.simulate import TARGET_RULES
+
+    target_help = "bundled model name, spec .toml or generated package directory (below)"
+    p = sub.add_parser("simulate", help="closed-loop simulation (generates first if needed)",
+                       epilog=TARGET_RULES)
+    p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
+    p.add_argument("--T", type=float, default=None, help="horizon in s (spec default)")
+    p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
+    p.add_argument("--seed", type=int, default=None, help="disturbance seed")
+    p.add_argument("--no-disturbance", action="store_true")
+    p.add_argument("--sampled", action="store_true", help="hold tau over each step")
+    p.add_argument("--p", nargs="*", metavar="NAME=VALUE", help="override runtime parameters")
+    p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    p.add_argument("--no-ablation", action="store_true", help="skip the ablation figure")
+    p.add_argument("--out", metavar="FILE", help="save the run as .npz or .csv")
+    p.add_argument("--gen-dir", default="generated", help="where packages are generated")
+    p.add_argument("--quiet", action="store_true")
+    _add_time_limit(p)
+    p.set_defaults(fn=cmd_simulate)
+
+    p = sub.add_parser("sweep", help="Monte Carlo: disturbed runs with random initial states "
+                       "and parameter errors, on all cores", epilog=TARGET_RULES)
+    p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
+    p.add_argument("--runs", type=int, default=1000)
+    p.add_argument("--T", type=float, default=30.0)
+    p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    p.add_argument("--out", metavar="FILE.json")
+    p.add_argument("--gen-dir", default="generated")
+    p.add_argument("--quiet", action="store_true")
+    _add_time_limit(p)
+    p.set_defaults(fn=cmd_sweep)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``nhcodegen`` argument parser: one sub-parser per verb.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its ``parse_args`` sets ``fn``, the ``cmd_*`` function of the verb.
+    """
+    from codegen import __version__
+
+    ap = _Parser(
+        prog="nhcodegen",
+        description="Generate verified adaptive robust controllers for nonholonomic robots.")
+    ap.add_argument("--version", action="version", version=f"nhcodegen {__version__}")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = ap.add_subparsers(dest="verb", required=True, metavar="VERB")
+    _add_model_verbs(sub)
+    _add_run_verbs(sub)
+    return ap
+
+
+def _input(args: argparse.Namespace) -> str:
+    """What the verb works on, for an error that does not say (SPEC, TARGET or the verb)."""
+    return getattr(args, "spec", None) or getattr(args, "target", None) or args.verb
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one ``nhcodegen`` verb.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok, 1 a check failed or a run diverged, 2 bad input, 130
+        interrupted. ``--help``, ``--version`` and usage errors exit through
+        :class:`SystemExit` as argparse does (0, 0 and 2).
+    """
+    try:
+        from codegen.errors import ArgumentError, CodegenError, one_line
+        ap = build_parser()
+    except ImportError as exc:  # pragma: no cover
+        print(f"nhcodegen: cannot import codegen: {exc}", file=sys.stderr)
+        return 2
+    args = ap.parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except ArgumentError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc.flag}: {exc.problem}", file=sys.stderr)
+        return exc.exit_code
+    except CodegenError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except (RecursionError, MemoryError, OverflowError) as exc:
+        # sympy, tomllib or numpy giving up on an input too large or nested too deeply
+        if args.debug:
+            raise
+        why = ("the input is nested too deeply" if isinstance(exc, RecursionError) else
+               "the input is too large" if isinstance(exc, MemoryError) else
+               "a number in the input is too large")
+        print(f"error: {_input(args)}: {type(exc).__name__}: {one_line(exc)} ({why})",
+              file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file that cannot be read or written
+        if args.debug:
+            raise
+        print(f"error: {exc.filename or _input(args)}: {exc.strerror or one_line(exc)}",
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
