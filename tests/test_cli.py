@@ -1,13 +1,16 @@
-"""The command line: each verb's exit codes and output, --out files, figures."""
+"""The command line: each verb's exit codes and output, --out files, figures, --version and
+the three ways in (``python cli.py``, ``python -m codegen``, the console script)."""
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import cli
+import codegen
+from codegen import cli
 from codegen.tools.simulate import load_result
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,3 +158,50 @@ def test_failing_verify_prints_the_table_so_far(capsys, tmp_path):
     assert any(r.startswith("Mdot3 - 2 C3 skew-symmetric") and " ok " in r for r in rows)
     assert rows[-1].startswith("Phi identifiable") and "FAILED  stage regressor (22)" in rows[-1]
     assert len(err.strip().splitlines()) == 1 and "Phi identifiable" in err
+
+
+# ---------------------------------------------------------------------------------------
+# the ways in: the checkout shim, python -m codegen, the console script; --version
+# ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("how", ["cli.py", "-m codegen"])
+def test_version(how, tmp_path):
+    argv = [str(ROOT / "cli.py")] if how == "cli.py" else ["-m", "codegen"]
+    # -m codegen from elsewhere: the installed package, not the checkout's folder
+    res = subprocess.run([sys.executable, *argv, "--version"], capture_output=True, text=True,
+                         cwd=ROOT if how == "cli.py" else tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == f"nhcodegen {codegen.__version__}\n"
+
+
+def test_main_in_process_lists_models(capsys):
+    from codegen.cli import main
+
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    names = [ln.split()[0] for ln in out.strip().splitlines()[1:]]
+    assert names == sorted(codegen.list_models()) and "unicycle" in names
+    with pytest.raises(SystemExit) as exc:  # as argparse does for --help
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out == f"nhcodegen {codegen.__version__}\n"
+
+
+def test_python_m_codegen_runs_a_verb(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "codegen", "models"], capture_output=True,
+                         text=True, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "unicycle " in res.stdout
+
+
+def test_packaging_points_into_the_package():
+    """The console script is codegen.cli:main and nothing named cli is installed; the
+    distribution's version is codegen.__version__ (what --version prints)."""
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert conf["project"]["scripts"] == {"nhcodegen": "codegen.cli:main"}
+    tool = conf["tool"]["setuptools"]
+    assert "py-modules" not in tool
+    assert conf["project"]["dynamic"] == ["version"]
+    assert tool["dynamic"]["version"] == {"attr": "codegen.__version__"}
+    assert "py.typed" in tool["package-data"]["codegen"]
+    assert (ROOT / "codegen" / "py.typed").is_file()
