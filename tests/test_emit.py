@@ -182,16 +182,92 @@ def test_function_names_inputs_outputs(pkg):
 # golden copy in the repository
 # ---------------------------------------------------------------------------------------
 
-def test_committed_unicycle_package_is_up_to_date(pkg_dir):
-    hint = "generated/unicycle is stale: run `python cli.py generate unicycle` and commit it"
-    assert GOLDEN.is_dir(), f"no {GOLDEN}: {hint}"
-    committed = _files(GOLDEN, skip_so=True)
+#: set to 1 to rewrite the golden files instead of failing (see the test below)
+UPDATE_GOLDEN = "NHCODEGEN_UPDATE_GOLDEN"
+GOLDEN_HINT = (f"generated/unicycle is stale: run `{UPDATE_GOLDEN}=1 python -m pytest "
+               "tests/test_emit.py -k golden` and commit it, saying why in the commit")
+DIFF_LINES = 80   # of each differing file's diff
+DIFF_WIDTH = 160  # characters of one diff line (the generated C has long lines)
+
+
+def _golden_diff(rel: str, old: bytes, new: bytes) -> str:
+    """The unified diff of one golden file against the fresh one (its first DIFF_LINES
+    lines); for a file that is not line-oriented text (a one-line CasADi serialization),
+    the sizes and the first byte that differs."""
+    import difflib
+
+    try:
+        a, b = old.decode("utf-8"), new.decode("utf-8")
+    except UnicodeDecodeError:
+        a = b = None
+    if a is None or b is None or rel.endswith(".casadi"):
+        at = next((i for i, (x, y) in enumerate(zip(old, new, strict=False)) if x != y),
+                  min(len(old), len(new)))
+        return (f"--- generated/unicycle/{rel}\n+++ fresh/{rel}\n"
+                f"(not line-oriented text: {len(old)} -> {len(new)} bytes, first difference "
+                f"at byte {at})")
+    lines = list(difflib.unified_diff(a.splitlines(), b.splitlines(),
+                                      f"generated/unicycle/{rel}", f"fresh/{rel}", lineterm=""))
+    shown = [ln if len(ln) <= DIFF_WIDTH else ln[:DIFF_WIDTH] + " [...]"
+             for ln in lines[:DIFF_LINES]]
+    if len(lines) > DIFF_LINES:
+        shown.append(f"[... {len(lines) - DIFF_LINES} more diff lines]")
+    return "\n".join(shown)
+
+
+def _update_golden(committed: dict[str, bytes], fresh: dict[str, bytes]) -> list[str]:
+    """Make GOLDEN the fresh generation: write changed and new files, remove stale ones."""
+    done = []
+    for rel in sorted(set(committed) | set(fresh)):
+        path = GOLDEN / rel
+        if rel not in fresh:
+            path.unlink()
+            done.append(f"removed {rel}")
+        elif committed.get(rel) != fresh[rel]:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(fresh[rel])
+            done.append(f"{'rewrote' if rel in committed else 'added'} {rel}")
+    for d in sorted((p for p in GOLDEN.rglob("*") if p.is_dir()), reverse=True):
+        if not any(d.iterdir()):  # a folder emptied by a removal
+            d.rmdir()
+    return done
+
+
+def test_committed_unicycle_package_is_golden(pkg_dir, capsys):
+    """The committed ``generated/unicycle`` is byte for byte a fresh generation of the bundled
+    unicycle (the compiled library aside, which git ignores).
+
+    On a difference the failure names the files and prints the unified diff of each (its
+    first 80 lines). To accept a change of the generated code, rewrite the golden files with
+    the update flag and commit them, saying why::
+
+        NHCODEGEN_UPDATE_GOLDEN=1 python -m pytest tests/test_emit.py -k golden
+
+    With ``NHCODEGEN_UPDATE_GOLDEN=1`` the test writes the changed and new files, removes the
+    stale ones, prints what it rewrote and passes. ``generated/README.md`` says the same.
+    """
     fresh = _files(pkg_dir, skip_so=True)
-    assert sorted(committed) == sorted(fresh), (
-        f"file lists differ (only committed: {sorted(set(committed) - set(fresh))}, only "
-        f"fresh: {sorted(set(fresh) - set(committed))}); {hint}")
-    differ = [k for k in sorted(fresh) if committed[k] != fresh[k]]
-    assert not differ, f"{len(differ)} files differ from a fresh generation: {differ}; {hint}"
+    committed = _files(GOLDEN, skip_so=True) if GOLDEN.is_dir() else {}
+    if os.environ.get(UPDATE_GOLDEN) == "1":
+        done = _update_golden(committed, fresh)
+        with capsys.disabled():  # shown without -s: the point of the run
+            print(f"\n{UPDATE_GOLDEN}=1: {len(done)} golden files changed in {GOLDEN}"
+                  + "".join(f"\n  {line}" for line in done))
+        assert _files(GOLDEN, skip_so=True) == fresh
+        return
+    assert GOLDEN.is_dir(), f"no {GOLDEN}: {GOLDEN_HINT}"
+    only_committed = sorted(set(committed) - set(fresh))
+    only_fresh = sorted(set(fresh) - set(committed))
+    differ = [k for k in sorted(fresh) if k in committed and committed[k] != fresh[k]]
+    if not (only_committed or only_fresh or differ):
+        return
+    report = [f"{len(differ)} files differ from a fresh generation: {differ}"]
+    if only_committed or only_fresh:
+        report.append(f"file lists differ (only committed: {only_committed}, only fresh: "
+                      f"{only_fresh})")
+    report += [_golden_diff(k, committed[k], fresh[k]) for k in differ]
+    report.append(GOLDEN_HINT)
+    pytest.fail("\n".join(report), pytrace=False)
 
 
 # ---------------------------------------------------------------------------------------
