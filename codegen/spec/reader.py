@@ -1,158 +1,78 @@
 """Model specs: TOML files describing a nonholonomic mechanical system (eqs. 1-2).
 
 A spec is read with :mod:`tomllib`, every expression string is parsed by
-:func:`codegen.expr.parse_expr` (an AST whitelist, never ``eval``), and the result is a
-frozen :class:`ModelSpec`. Structural checks that need the derivation (rank of B1,
-J S = 0, ...) happen in the later stages; this module checks keys, types, shapes, names
-and numbers.
+:func:`codegen.spec.expr.parse_expr` (an AST whitelist, never ``eval``), and the result is
+a frozen :class:`~codegen.spec.schema.ModelSpec`. Structural checks that need the
+derivation (rank of B1, J S = 0, ...) happen in the later stages; this module checks keys,
+types, shapes, names and numbers, one section of the file after the other (the first
+problem found is the one reported).
 """
 
 from __future__ import annotations
 
 import difflib
 import hashlib
-import math
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
-import numpy as np
 import sympy as sp
 
 from codegen.errors import SpecError
-from codegen.escape import printable_ascii
+from codegen.spec.controller import read_controller
 from codegen.spec.expr import parse_expr, parse_matrix
 from codegen.spec.names import name_problem
+from codegen.spec.schema import (
+    ChainedSpec,
+    ControllerSpec,
+    HeatSpec,
+    ModelSpec,
+    SimulationSpec,
+    UnknownParam,
+)
+from codegen.spec.tree import TreeReader, finite_float
 
+__all__ = [
+    "MODELS_DIR",
+    "ChainedSpec",
+    "ControllerSpec",
+    "HeatSpec",
+    "ModelSpec",
+    "SimulationSpec",
+    "UnknownParam",
+    "list_models",
+    "load_model",
+    "parse_spec",
+    "resolve",
+]
+
+#: the bundled specs, ``codegen/models/*.toml``
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-
-
-HEAT_KINDS = ("norm2_sin", "sin_sum", "tanh_sum")
-SWITCHING = ("sign", "sat", "tanh")
-ADAPTATION = ("plain", "sigma", "projection")
 
 TOP_KEYS = {"name", "summary", "description", "coordinates", "inputs", "parameters",
             "dynamics", "constraints", "chained", "controller", "simulation"}
 
 
-@dataclass(frozen=True)
-class UnknownParam:
-    """An unknown inertia parameter (an entry of θ before lumping, eq. 22)."""
-
-    symbol: sp.Symbol
-    true: float
-    estimate: float
-    lower: float | None = None
-    upper: float | None = None
-
-
-@dataclass(frozen=True)
-class ChainedSpec:
-    """Optional chained-form data: ``h1, h2`` for the construction (10), or ``T1`` (+ T2)."""
-
-    h1: sp.Expr | None = None
-    h2: sp.Expr | None = None
-    T1: sp.Matrix | None = None
-    T2: sp.Matrix | None = None
-    chains: tuple[tuple[int, ...], ...] | None = None
-
-    @property
-    def kind(self) -> str:
-        if self.T1 is not None:
-            return "T1"
-        if self.h1 is not None:
-            return "h"
-        return "none"
-
-
-@dataclass(frozen=True)
-class HeatSpec:
-    """Heat function h(Z2, t) of Remark 3.1."""
-
-    kind: str = "norm2_sin"
-    a: tuple[float, ...] = ()
-    b: tuple[float, ...] = ()
-    beta: tuple[float, ...] = ()
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    """Gains of the adaptive sliding-mode law (23)-(33) and the options beyond the paper."""
-
-    k_u: tuple[float, ...]
-    rho: tuple[tuple[float, ...], ...]
-    c: float
-    tau_max: float
-    Lambda: tuple[tuple[float, ...], ...]
-    Gamma: tuple[tuple[float, ...], ...]
-    Gamma_scalar: bool = False
-    heat: HeatSpec = field(default_factory=HeatSpec)
-    switching: str = "sign"
-    phi: float = 0.05
-    adaptation: str = "plain"
-    sigma: float = 0.0
-
-
-@dataclass(frozen=True)
-class SimulationSpec:
-    """The default simulation case (NOTES item 8 for the unicycle)."""
-
-    q0: tuple[float, ...] | None
-    Z0: tuple[float, ...] | None
-    v0: tuple[float, ...] | None
-    T: float = 30.0
-    dt: float = 1e-3
-    disturbance: float = 0.1
-    hold: float = 0.01
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """A validated model spec: everything symbolic is a sympy object."""
-
-    name: str
-    source: str
-    sha256: str
-    summary: str
-    q: tuple[sp.Symbol, ...]
-    angles: tuple[sp.Symbol, ...]
-    qdot: tuple[sp.Symbol, ...]
-    inputs: tuple[str, ...]
-    unknown: tuple[UnknownParam, ...]
-    known: tuple[tuple[sp.Symbol, float], ...]
-    M: sp.Matrix
-    C: sp.Matrix | None
-    G: sp.Matrix
-    B: sp.Matrix
-    J: sp.Matrix | None
-    S: sp.Matrix | None
-    chained: ChainedSpec
-    controller: ControllerSpec
-    simulation: SimulationSpec
-
-    @property
-    def n(self) -> int:
-        return len(self.q)
-
-    @property
-    def r(self) -> int:
-        return len(self.inputs)
-
-    @property
-    def m(self) -> int:
-        if self.S is not None:
-            return self.S.cols
-        assert self.J is not None
-        return self.n - self.J.rows
-
-    @property
-    def theta_physical(self) -> tuple[sp.Symbol, ...]:
-        return tuple(p.symbol for p in self.unknown)
+# --------------------------------------------------------------------------------------
+# files
 
 
 def list_models() -> list[str]:
-    """Names of the bundled models (``codegen/models/*.toml``)."""
+    """Names of the bundled models (``codegen/models/*.toml``).
+
+    Returns
+    -------
+    list of str
+        The file stems, sorted; each one is accepted by :func:`load_model`.
+
+    Examples
+    --------
+    >>> names = list_models()
+    >>> "unicycle" in names
+    True
+    >>> names == sorted(names)
+    True
+    """
     return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 
 
@@ -162,6 +82,26 @@ def resolve(name_or_path: str | Path) -> Path:
     A bare word (a str with no path separator and no ``.toml``) names a bundled model when
     one exists, so a file or directory of that name in the current directory cannot shadow
     it; anything else, and a :class:`~pathlib.Path`, is a path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled model name (``"unicycle"``) or the path of a TOML file.
+
+    Returns
+    -------
+    Path
+        The spec file.
+
+    Raises
+    ------
+    SpecError
+        No such file and no bundled model of that name (with a close match, if any).
+
+    Examples
+    --------
+    >>> resolve("unicycle").name
+    'unicycle.toml'
     """
     p = Path(name_or_path)
     text = str(name_or_path)
@@ -183,7 +123,40 @@ def resolve(name_or_path: str | Path) -> Path:
 
 
 def load_model(name_or_path: str | Path) -> ModelSpec:
-    """Read and validate a spec, by bundled name or by path."""
+    """Read and validate a spec, by bundled name or by path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled model name (see :func:`list_models`) or the path of a TOML spec file.
+
+    Returns
+    -------
+    ModelSpec
+        The validated spec; its ``source`` is the file name for a bundled model, the path
+        otherwise, and ``sha256`` the hash of the file's bytes.
+
+    Raises
+    ------
+    SpecError
+        A missing or unreadable file, invalid TOML or UTF-8, or a bad key, type, shape,
+        name or number; the message is one line ``file: key: problem``.
+    ExpressionError
+        An expression string outside the grammar of :mod:`codegen.spec.expr` (a
+        subclass of SpecError).
+
+    Examples
+    --------
+    >>> spec = load_model("unicycle")
+    >>> spec.name
+    'unicycle'
+    >>> spec.q
+    (x, y, theta)
+    >>> (spec.n, spec.m, spec.r)
+    (3, 2, 2)
+    >>> spec.source
+    'unicycle.toml'
+    """
     path = resolve(name_or_path)
     raw = path.read_bytes()
     source = path.name if path.parent == MODELS_DIR else str(path)
@@ -198,133 +171,71 @@ def load_model(name_or_path: str | Path) -> ModelSpec:
     return parse_spec(data, source=source, sha256=hashlib.sha256(raw).hexdigest())
 
 
-class _Reader:
-    """Typed access to the TOML tree with errors that name the file and the key."""
-
-    def __init__(self, source: str, prefix: str = ""):
-        self.source = source
-        self.prefix = prefix
-
-    def sub(self, table: str) -> _Reader:
-        """A reader for a sub-table: its keys are reported with the table's dotted path."""
-        return _Reader(self.source, f"{self.prefix}{table}.")
-
-    def fail(self, key: str, problem: str) -> SpecError:
-        # a TOML key may hold any text: shown escaped so the error stays one line
-        return SpecError(self.source, printable_ascii(f"{self.prefix}{key}"), problem)
-
-    def table(self, data: dict, key: str, *, required: bool = True) -> dict:
-        val = _get(data, key)
-        if val is None:
-            if required:
-                raise self.fail(key, "missing table")
-            return {}
-        if not isinstance(val, dict):
-            raise self.fail(key, f"expected a table, got {type(val).__name__}")
-        return val
-
-    def names(self, data: dict, key: str, *, required: bool = True) -> list[str]:
-        val = _get(data, key)
-        if val is None:
-            if required:
-                raise self.fail(key, "missing key (a list of names)")
-            return []
-        if not isinstance(val, list) or not all(isinstance(v, str) for v in val):
-            raise self.fail(key, "expected a list of names (strings)")
-        return val
-
-    def number(self, data: dict, key: str, default: float | None = None, *,
-               positive: bool = False, nonneg: bool = False) -> float:
-        val = _get(data, key)
-        if val is None:
-            if default is None:
-                raise self.fail(key, "missing number")
-            return default
-        if isinstance(val, bool) or not isinstance(val, int | float):
-            raise self.fail(key, f"expected a number, got {type(val).__name__}")
-        val = _finite_float(val)
-        if val is None:
-            raise self.fail(key, "not a finite number (or too large for a float)")
-        if positive and val <= 0:
-            raise self.fail(key, f"must be positive, got {val}")
-        if nonneg and val < 0:
-            raise self.fail(key, f"must be non-negative, got {val}")
-        return float(val)
-
-    def vector(self, data: dict, key: str, length: int | None, *, required: bool = True,
-               positive: bool = False) -> tuple[float, ...] | None:
-        val = _get(data, key)
-        if val is None:
-            if required:
-                raise self.fail(key, "missing list of numbers")
-            return None
-        if not isinstance(val, list):
-            raise self.fail(key, "expected a list of numbers")
-        out = []
-        for i, x in enumerate(val):
-            out.append(self._num(x, f"{key}[{i}]", positive))
-        if length is not None and len(out) != length:
-            raise self.fail(key, f"expected {length} numbers, got {len(out)}")
-        return tuple(out)
-
-    def _num(self, x: object, key: str, positive: bool) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise self.fail(key, f"expected a number, got {type(x).__name__}")
-        x = _finite_float(x)
-        if x is None:
-            raise self.fail(key, "not a finite number (or too large for a float)")
-        if positive and x <= 0:
-            raise self.fail(key, f"must be positive, got {x}")
-        return float(x)
-
-    def matrix(self, data: dict, key: str, shape: tuple[int, int]) -> tuple[tuple[float, ...], ...]:
-        val = _get(data, key)
-        if val is None:
-            raise self.fail(key, "missing matrix")
-        if not isinstance(val, list) or not all(isinstance(r, list) for r in val):
-            raise self.fail(key, "expected a list of rows of numbers")
-        rows = tuple(tuple(self._num(x, f"{key}[{i}][{j}]", False) for j, x in enumerate(r))
-                     for i, r in enumerate(val))
-        if len(rows) != shape[0] or any(len(r) != shape[1] for r in rows):
-            got = f"{len(rows)}x{len(rows[0]) if rows else 0}"
-            raise self.fail(key, f"expected a {shape[0]}x{shape[1]} matrix, got {got}")
-        return rows
-
-
-def _finite_float(val: int | float) -> float | None:
-    """``val`` as a finite float, or None (inf, nan, or a TOML integer of 400 digits)."""
-    try:
-        out = float(val)
-    except OverflowError:
-        return None
-    return out if math.isfinite(out) else None
-
-
-def _get(data: dict, dotted: str) -> object:
-    cur: object = data
-    for part in dotted.split("."):
-        if not isinstance(cur, dict) or part not in cur:
-            return None
-        cur = cur[part]
-    return cur
-
-
-def _diag_or_matrix(rd: _Reader, data: dict, key: str, size: int) -> tuple[tuple[float, ...], ...]:
-    """Accept a matrix, a list (diagonal) or a number (times identity)."""
-    val = _get(data, key)
-    if isinstance(val, int | float) and not isinstance(val, bool):
-        x = rd.number(data, key)
-        return tuple(tuple(x if i == j else 0.0 for j in range(size)) for i in range(size))
-    if isinstance(val, list) and val and not isinstance(val[0], list):
-        d = rd.vector(data, key, size)
-        assert d is not None
-        return tuple(tuple(d[i] if i == j else 0.0 for j in range(size)) for i in range(size))
-    return rd.matrix(data, key, (size, size))
+# --------------------------------------------------------------------------------------
+# the spec, section by section
 
 
 def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
-    """Validate a TOML tree and build the :class:`ModelSpec`."""
-    rd = _Reader(source)
+    """Validate a TOML tree and build the :class:`~codegen.spec.schema.ModelSpec`.
+
+    The sections are read in the order of a spec file: name and summary, the declared
+    names (coordinates, inputs, parameters), ``[dynamics]``, ``[constraints]``,
+    ``[chained]``, ``[controller]``, ``[simulation]``.
+
+    Parameters
+    ----------
+    data : dict
+        The tree returned by :func:`tomllib.loads`.
+    source : str
+        The spec's name in error messages (a file name or path).
+    sha256 : str, optional
+        The hash of the file's bytes, recorded in the spec.
+
+    Returns
+    -------
+    ModelSpec
+
+    Raises
+    ------
+    SpecError
+        The first bad key, type, shape, name or number found.
+
+    Examples
+    --------
+    >>> parse_spec({"name": "demo"}, source="demo.toml")
+    Traceback (most recent call last):
+    ...
+    codegen.errors.SpecError: demo.toml: coordinates.q: missing key (a list of names)
+    """
+    rd = TreeReader(source)
+    name, summary = _read_header(rd, data)
+    decl = _read_declarations(rd, data)
+    q = tuple(sp.Symbol(nm, real=True) for nm in decl.q)
+    qdot = tuple(sp.Symbol(f"{nm}_dot", real=True) for nm in decl.q)
+    angles = tuple(s for s in q if s.name in decl.angles)
+    unknown = _read_unknown(rd, decl.unknown)
+    known = _read_known(rd, decl.known)
+
+    syms: dict[str, sp.Basic] = {s.name: s for s in q}
+    syms.update({p.symbol.name: p.symbol for p in unknown})
+    syms.update({s.name: s for s, _ in known})
+    with_qdot = dict(syms)
+    with_qdot.update({s.name: s for s in qdot})
+
+    n = len(q)
+    M, C, G, B = _read_dynamics(rd, data, q, qdot, syms, with_qdot, len(decl.inputs))
+    J, S, m = _read_constraints(rd, data, syms, n)
+    chained = _parse_chained(rd, data, syms, n, m)
+    controller = read_controller(rd, data, m, len(unknown), n)
+    simulation = _parse_simulation(rd, data, n, m)
+    return ModelSpec(
+        name=name, source=source, sha256=sha256, summary=summary, q=q, angles=angles,
+        qdot=qdot, inputs=tuple(decl.inputs), unknown=unknown, known=known, M=M, C=C,
+        G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation)
+
+
+def _read_header(rd: TreeReader, data: dict) -> tuple[str, str]:
+    """Top-level keys, the model name and the summary."""
     for k in data:
         if k not in TOP_KEYS:
             close = difflib.get_close_matches(k, sorted(TOP_KEYS), n=1)
@@ -339,7 +250,21 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     summary = data.get("summary", "")
     if not isinstance(summary, str):
         raise rd.fail("summary", "expected a string")
+    return name, summary
 
+
+class _Declared(NamedTuple):
+    """The names a spec declares, each checked once, and the raw parameter tables."""
+
+    q: list[str]
+    angles: list[str]
+    inputs: list[str]
+    unknown: dict
+    known: dict
+
+
+def _read_declarations(rd: TreeReader, data: dict) -> _Declared:
+    """Coordinates, angles, inputs and parameter names: valid, distinct identifiers."""
     qnames = rd.names(data, "coordinates.q")
     if not qnames:
         raise rd.fail("coordinates.q", "needs at least one coordinate")
@@ -372,12 +297,13 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
         declare(nm, "parameters.unknown")
     for nm in known_t:
         declare(nm, "parameters.known")
+    return _Declared(qnames, anames, inputs, unknown_t, known_t)
 
-    q = tuple(sp.Symbol(nm, real=True) for nm in qnames)
-    qdot = tuple(sp.Symbol(f"{nm}_dot", real=True) for nm in qnames)
-    angles = tuple(s for s in q if s.name in anames)
+
+def _read_unknown(rd: TreeReader, table: dict) -> tuple[UnknownParam, ...]:
+    """``[parameters.unknown]``: the entries of θ (eq. 22), true value and estimate."""
     unknown = []
-    for nm, val in unknown_t.items():
+    for nm, val in table.items():
         key = f"parameters.unknown.{nm}"
         if not isinstance(val, dict):
             raise rd.fail(key, "expected a table { true = ..., estimate = ... }")
@@ -390,43 +316,35 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
         lo = ru.number(val, "lower") if "lower" in val else None
         hi = ru.number(val, "upper") if "upper" in val else None
         unknown.append(UnknownParam(sp.Symbol(nm, positive=True), true, est, lo, hi))
+    return tuple(unknown)
+
+
+def _read_known(rd: TreeReader, table: dict) -> tuple[tuple[sp.Symbol, float], ...]:
+    """``[parameters.known]``: named constants (positive ones get a positive symbol)."""
     known = []
-    for nm, val in known_t.items():
+    for nm, val in table.items():
         key = f"parameters.known.{nm}"
         if (isinstance(val, bool) or not isinstance(val, int | float)
-                or _finite_float(val) is None):
+                or finite_float(val) is None):
             raise rd.fail(key, "expected a finite number (not too large for a float)")
         val = float(val)
         known.append((sp.Symbol(nm, positive=True) if val > 0 else sp.Symbol(nm, real=True),
                       float(val)))
+    return tuple(known)
 
-    syms: dict[str, sp.Basic] = {s.name: s for s in q}
-    syms.update({p.symbol.name: p.symbol for p in unknown})
-    syms.update({s.name: s for s, _ in known})
-    with_qdot = dict(syms)
-    with_qdot.update({s.name: s for s in qdot})
 
+def _read_dynamics(rd: TreeReader, data: dict, q: tuple[sp.Symbol, ...],
+                   qdot: tuple[sp.Symbol, ...], syms: dict, with_qdot: dict,
+                   r: int) -> tuple[sp.Matrix, sp.Matrix | None, sp.Matrix, sp.Matrix]:
+    """``[dynamics]``: M, C, G and B of M(q) q̈ + C(q, q̇) q̇ + G(q) = B(q) τ + J^T λ (eq. 1)."""
     n = len(q)
-    r = len(inputs)
+    source = rd.source
     dyn = rd.table(data, "dynamics")
     for k in dyn:
         if k not in ("M", "kinetic_energy", "C", "G", "potential_energy", "B"):
             raise rd.fail(f"dynamics.{k}", "unknown key (M, kinetic_energy, C, G, "
                           "potential_energy, B)")
-    if "M" in dyn and "kinetic_energy" in dyn:
-        raise rd.fail("dynamics", "give either M or kinetic_energy, not both")
-    if "M" in dyn:
-        M = parse_matrix(dyn["M"], syms, source=source, key="dynamics.M", shape=(n, n))
-    elif "kinetic_energy" in dyn:
-        K = parse_expr(dyn["kinetic_energy"], with_qdot, source=source,
-                       key="dynamics.kinetic_energy")
-        M = sp.hessian(K, qdot)
-        if any(s in M.free_symbols for s in qdot):
-            raise rd.fail("dynamics.kinetic_energy", "is not quadratic in the velocities "
-                          f"{', '.join(s.name for s in qdot)}")
-        M = sp.Matrix(n, n, lambda i, j: sp.simplify(M[i, j]))
-    else:
-        raise rd.fail("dynamics.M", "missing: give M or kinetic_energy")
+    M = _read_inertia(rd, dyn, qdot, syms, with_qdot)
     C = None
     if "C" in dyn:
         C = parse_matrix(dyn["C"], with_qdot, source=source, key="dynamics.C", shape=(n, n))
@@ -443,7 +361,32 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     if "B" not in dyn:
         raise rd.fail("dynamics.B", "missing input matrix B (n x r)")
     B = parse_matrix(dyn["B"], syms, source=source, key="dynamics.B", shape=(n, r))
+    return M, C, G, B
 
+
+def _read_inertia(rd: TreeReader, dyn: dict, qdot: tuple[sp.Symbol, ...], syms: dict,
+                  with_qdot: dict) -> sp.Matrix:
+    """M given, or the Hessian of the kinetic energy in the velocities q̇."""
+    n = len(qdot)
+    if "M" in dyn and "kinetic_energy" in dyn:
+        raise rd.fail("dynamics", "give either M or kinetic_energy, not both")
+    if "M" in dyn:
+        return parse_matrix(dyn["M"], syms, source=rd.source, key="dynamics.M", shape=(n, n))
+    if "kinetic_energy" not in dyn:
+        raise rd.fail("dynamics.M", "missing: give M or kinetic_energy")
+    K = parse_expr(dyn["kinetic_energy"], with_qdot, source=rd.source,
+                   key="dynamics.kinetic_energy")
+    M = sp.hessian(K, qdot)
+    if any(s in M.free_symbols for s in qdot):
+        raise rd.fail("dynamics.kinetic_energy", "is not quadratic in the velocities "
+                      f"{', '.join(s.name for s in qdot)}")
+    return sp.Matrix(n, n, lambda i, j: sp.simplify(M[i, j]))
+
+
+def _read_constraints(rd: TreeReader, data: dict, syms: dict,
+                      n: int) -> tuple[sp.Matrix | None, sp.Matrix | None, int]:
+    """``[constraints]``: J of J(q) q̇ = 0 (eq. 1) and/or its null-space basis S (eq. 4)."""
+    source = rd.source
     cons = rd.table(data, "constraints")
     for k in cons:
         if k not in ("J", "S"):
@@ -463,17 +406,11 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     m = S.cols if S is not None else n - J.rows  # type: ignore[union-attr]
     if m < 2:
         raise rd.fail("constraints", f"m = {m} velocity inputs; a chained system needs m >= 2")
-
-    chained = _parse_chained(rd, data, syms, n, m)
-    controller = _parse_controller(rd, data, m, len(unknown), chained, n)
-    simulation = _parse_simulation(rd, data, n, m)
-    return ModelSpec(
-        name=name, source=source, sha256=sha256, summary=summary, q=q, angles=angles,
-        qdot=qdot, inputs=tuple(inputs), unknown=tuple(unknown), known=tuple(known), M=M, C=C,
-        G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation)
+    return J, S, m
 
 
-def _parse_chained(rd: _Reader, data: dict, syms: dict, n: int, m: int) -> ChainedSpec:
+def _parse_chained(rd: TreeReader, data: dict, syms: dict, n: int, m: int) -> ChainedSpec:
+    """``[chained]``: h1, h2 for the construction (10), or T1 (+ T2, chains) of eq. (8)."""
     ch = rd.table(data, "chained", required=False)
     for k in ch:
         if k not in ("h1", "h2", "T1", "T2", "chains"):
@@ -520,91 +457,17 @@ def _parse_chained(rd: _Reader, data: dict, syms: dict, n: int, m: int) -> Chain
     return ChainedSpec(h1=h1, h2=h2, T1=T1, T2=T2, chains=chains)
 
 
-def _parse_controller(rd: _Reader, data: dict, m: int, p: int, chained: ChainedSpec,
-                      n: int) -> ControllerSpec:
-    ct = rd.table(data, "controller")
-    top = rd
-    rd = rd.sub("controller")
-    allowed = {"k_u", "rho", "c", "tau_max", "Lambda", "Gamma", "heat", "switching", "phi",
-               "adaptation", "sigma"}
-    for k in ct:
-        if k not in allowed:
-            raise rd.fail(k, f"unknown key ({', '.join(sorted(allowed))})")
-    k_u = rd.vector(ct, "k_u", m, positive=True)
-    k_u = tuple(k_u or ())
-    rho_raw = ct.get("rho")
-    if not isinstance(rho_raw, list):
-        raise rd.fail("rho", "missing: one list of positive gains rho_{j,i} per chain")
-    if rho_raw and not isinstance(rho_raw[0], list):
-        rho_raw = [rho_raw]
-    if len(rho_raw) != m - 1:
-        raise rd.fail("rho", f"expected {m - 1} lists (one per chain), got "
-                      f"{len(rho_raw)}")
-    rho = []
-    for j, row in enumerate(rho_raw):
-        vec = rd.vector({f"rho[{j}]": row}, f"rho[{j}]", None, positive=True)
-        if vec is None or not vec:
-            raise rd.fail(f"rho[{j}]", "needs at least one gain")
-        rho.append(vec)
-    c = rd.number(ct, "c", positive=True)
-    key_c = "c"
-    tau_max = rd.number(ct, "tau_max", 0.0, nonneg=True)
-    if c <= tau_max:
-        raise rd.fail(key_c, f"c = {c} must exceed tau_max = {tau_max} (c = tau_max + eps)")
-    Lam = _diag_or_matrix(rd, ct, "Lambda", m)
-    eig = np.linalg.eigvals(np.array(Lam, dtype=float))
-    if not np.all(eig.real > 0):
-        raise rd.fail("Lambda", "needs all eigenvalues in the right half plane, got "
-                      + ", ".join(f"{e:.3g}" for e in eig))
-    # Γ has one entry per *base* parameter, known only after lumping: its size is checked
-    # by the control-law stage; a number means that number times the identity
-    gval = ct.get("Gamma")
-    Gamma_scalar = isinstance(gval, int | float) and not isinstance(gval, bool)
-    gsize = len(gval) if isinstance(gval, list) and gval else 1
-    Gam = _diag_or_matrix(rd, ct, "Gamma", gsize) if p else ()
-    if p:
-        G = np.array(Gam, dtype=float)
-        if not np.allclose(G, G.T) or np.any(np.linalg.eigvalsh((G + G.T) / 2) <= 0):
-            raise rd.fail("Gamma", "must be symmetric positive definite")
-    heat_t = ct.get("heat", {"kind": "norm2_sin"})
-    if isinstance(heat_t, str):
-        heat_t = {"kind": heat_t}
-    if not isinstance(heat_t, dict) or heat_t.get("kind", "norm2_sin") not in HEAT_KINDS:
-        raise rd.fail("heat", f"kind must be one of {', '.join(HEAT_KINDS)}")
-    kind = heat_t.get("kind", "norm2_sin")
-    heat = HeatSpec(kind=kind)
-    if kind != "norm2_sin":
-        rh = rd.sub("heat")
-        a = rh.vector(heat_t, "a", n - 1) or ()
-        beta = rh.vector(heat_t, "beta", n - 1) or ()
-        b = rh.vector(heat_t, "b", n - 1) if kind == "tanh_sum" else ()
-        if any(x == 0 for x in a) or any(x == 0 for x in beta) or any(x == 0 for x in b or ()):
-            raise rd.fail("heat", "a_j, b_j and beta_j must be non-zero (Remark 3.1)")
-        if len(set(beta)) != len(beta):
-            raise rd.fail("heat.beta", "beta_j must be distinct (Remark 3.1)")
-        heat = HeatSpec(kind=kind, a=a, b=tuple(b or ()), beta=beta)
-    switching = ct.get("switching", "sign")
-    if switching not in SWITCHING:
-        raise rd.fail("switching", f"must be one of {', '.join(SWITCHING)}")
-    phi = rd.number(ct, "phi", 0.05, positive=True)
-    adaptation = ct.get("adaptation", "plain")
-    if adaptation not in ADAPTATION:
-        raise rd.fail("adaptation", f"must be one of {', '.join(ADAPTATION)}")
-    sigma = rd.number(ct, "sigma", 0.0, nonneg=True)
-    del top
-    return ControllerSpec(k_u=k_u, rho=tuple(rho), c=c, tau_max=tau_max, Lambda=Lam,
-                          Gamma=Gam, Gamma_scalar=Gamma_scalar, heat=heat,
-                          switching=switching, phi=phi,
-                          adaptation=adaptation, sigma=sigma)
+
+_SIMULATION_KEYS = {"q0", "Z0", "v0", "T", "dt", "disturbance", "hold", "seed"}
 
 
-def _parse_simulation(rd: _Reader, data: dict, n: int, m: int) -> SimulationSpec:
+def _parse_simulation(rd: TreeReader, data: dict, n: int, m: int) -> SimulationSpec:
+    """``[simulation]``: the default case (initial state q0 or Z0, v0, horizon, step)."""
     st = rd.table(data, "simulation", required=False)
     rd = rd.sub("simulation")
-    allowed = {"q0", "Z0", "v0", "T", "dt", "disturbance", "hold", "seed"}
     for k in st:
-        if k not in allowed:
-            raise rd.fail(k, f"unknown key ({', '.join(sorted(allowed))})")
+        if k not in _SIMULATION_KEYS:
+            raise rd.fail(k, f"unknown key ({', '.join(sorted(_SIMULATION_KEYS))})")
     q0 = rd.vector(st, "q0", n, required=False)
     Z0 = rd.vector(st, "Z0", n, required=False)
     if q0 is not None and Z0 is not None:

@@ -1,0 +1,152 @@
+"""The validated spec as frozen records: what the later stages read (eqs. 1-2, 22-33).
+
+:func:`codegen.spec.reader.parse_spec` builds these from a TOML tree; every symbolic entry
+is already a sympy object, every number a finite float. The records hold no logic beyond
+the sizes n, r, m derived from them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+__all__ = [
+    "ADAPTATION",
+    "HEAT_KINDS",
+    "SWITCHING",
+    "ChainedSpec",
+    "ControllerSpec",
+    "HeatSpec",
+    "ModelSpec",
+    "SimulationSpec",
+    "UnknownParam",
+]
+
+#: heat functions h(Z2, t) of Remark 3.1
+HEAT_KINDS = ("norm2_sin", "sin_sum", "tanh_sum")
+#: switching functions of the sliding law (sign as in the paper, sat/tanh boundary layers)
+SWITCHING = ("sign", "sat", "tanh")
+#: adaptation laws for θ̂ (the paper's plain gradient law, σ-modification, projection)
+ADAPTATION = ("plain", "sigma", "projection")
+
+
+@dataclass(frozen=True)
+class UnknownParam:
+    """An unknown inertia parameter (an entry of θ before lumping, eq. 22)."""
+
+    symbol: sp.Symbol
+    true: float
+    estimate: float
+    lower: float | None = None
+    upper: float | None = None
+
+
+@dataclass(frozen=True)
+class ChainedSpec:
+    """Optional chained-form data: ``h1, h2`` for the construction (10), or ``T1`` (+ T2)."""
+
+    h1: sp.Expr | None = None
+    h2: sp.Expr | None = None
+    T1: sp.Matrix | None = None
+    T2: sp.Matrix | None = None
+    chains: tuple[tuple[int, ...], ...] | None = None
+
+    @property
+    def kind(self) -> str:
+        """``"T1"`` (a given transform), ``"h"`` (construction (10)) or ``"none"`` (search)."""
+        if self.T1 is not None:
+            return "T1"
+        if self.h1 is not None:
+            return "h"
+        return "none"
+
+
+@dataclass(frozen=True)
+class HeatSpec:
+    """Heat function h(Z2, t) of Remark 3.1."""
+
+    kind: str = "norm2_sin"
+    a: tuple[float, ...] = ()
+    b: tuple[float, ...] = ()
+    beta: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Gains of the adaptive sliding-mode law (23)-(33) and the options beyond the paper."""
+
+    k_u: tuple[float, ...]
+    rho: tuple[tuple[float, ...], ...]
+    c: float
+    tau_max: float
+    Lambda: tuple[tuple[float, ...], ...]
+    Gamma: tuple[tuple[float, ...], ...]
+    Gamma_scalar: bool = False
+    heat: HeatSpec = field(default_factory=HeatSpec)
+    switching: str = "sign"
+    phi: float = 0.05
+    adaptation: str = "plain"
+    sigma: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """The default simulation case (NOTES item 8 for the unicycle)."""
+
+    q0: tuple[float, ...] | None
+    Z0: tuple[float, ...] | None
+    v0: tuple[float, ...] | None
+    T: float = 30.0
+    dt: float = 1e-3
+    disturbance: float = 0.1
+    hold: float = 0.01
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A validated model spec: everything symbolic is a sympy object."""
+
+    name: str
+    source: str
+    sha256: str
+    summary: str
+    q: tuple[sp.Symbol, ...]
+    angles: tuple[sp.Symbol, ...]
+    qdot: tuple[sp.Symbol, ...]
+    inputs: tuple[str, ...]
+    unknown: tuple[UnknownParam, ...]
+    known: tuple[tuple[sp.Symbol, float], ...]
+    M: sp.Matrix
+    C: sp.Matrix | None
+    G: sp.Matrix
+    B: sp.Matrix
+    J: sp.Matrix | None
+    S: sp.Matrix | None
+    chained: ChainedSpec
+    controller: ControllerSpec
+    simulation: SimulationSpec
+
+    @property
+    def n(self) -> int:
+        """Number of generalised coordinates q (eq. 1)."""
+        return len(self.q)
+
+    @property
+    def r(self) -> int:
+        """Number of actuator inputs τ (columns of B)."""
+        return len(self.inputs)
+
+    @property
+    def m(self) -> int:
+        """Number of velocity inputs v: columns of S (eq. 4), or n minus the rows of J."""
+        if self.S is not None:
+            return self.S.cols
+        assert self.J is not None
+        return self.n - self.J.rows
+
+    @property
+    def theta_physical(self) -> tuple[sp.Symbol, ...]:
+        """The unknown parameters before lumping (the entries of θ, eq. 22)."""
+        return tuple(p.symbol for p in self.unknown)
