@@ -19,16 +19,45 @@ import numpy as np
 
 @dataclass
 class Gains:
-    """The paper's Section 4 values (and the wheel geometry)."""
+    """The paper's Section 4 values (and the wheel geometry); the options of the spec's
+    controller (switching, adaptation, the boundary layer φ, σ, the ablation scales) at
+    the package's defaults."""
 
     k1: float = 0.2
     k2: float = 1.0
     rho: float = 1.0
     c: float = 0.5
     Lam: np.ndarray = field(default_factory=lambda: np.eye(2))
-    Gam: np.ndarray = field(default_factory=lambda: np.array([10.0, 10.0]))  # diagonal of Γ
+    Gam: np.ndarray = field(default_factory=lambda: 10.0 * np.eye(2))
     R: float = 0.1
     L: float = 1.0
+    phi: float = 0.05
+    sigma: float = 0.0
+    sliding_scale: float = 1.0
+    adapt_scale: float = 1.0
+    switching: str = "sign"
+    adaptation: str = "plain"
+
+    @classmethod
+    def from_p(cls, names, p, switching: str = "sign", adaptation: str = "plain") -> Gains:
+        """The gains of a generated package's parameter vector ``p`` (names ``P_NAMES``)."""
+        g = dict(zip(names, (float(x) for x in p), strict=True))
+        return cls(k1=g["k_u1"], k2=g["k_u2"], rho=g["rho_1_1"], c=g["c"],
+                   Lam=np.array([[g["Lambda_1_1"], g["Lambda_1_2"]],
+                                 [g["Lambda_2_1"], g["Lambda_2_2"]]]),
+                   Gam=np.diag([g["Gamma_1"], g["Gamma_2"]]), R=g["R"], L=g["L"],
+                   phi=g["phi"], sigma=g["sigma"], sliding_scale=g["sliding_scale"],
+                   adapt_scale=g["adapt_scale"], switching=switching, adaptation=adaptation)
+
+
+def switch(s, g: Gains):
+    """sgn(s), or the boundary layers sat(s/φ), tanh(s/φ) of Remark 4.1."""
+    if g.switching == "sign":
+        return np.sign(s)
+    if g.switching == "sat":
+        return np.clip(s / g.phi, -1.0, 1.0)
+    assert g.switching == "tanh", g.switching
+    return np.tanh(s / g.phi)
 
 
 PAPER = Gains()
@@ -44,6 +73,7 @@ def chained(q):
 
 def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER):
     """τ, s, u_d, θ̂̇, ė_w of (23)-(27), (31), (33) at the measured (q, v)."""
+    theta_hat, e_w = np.asarray(theta_hat, dtype=float), np.asarray(e_w, dtype=float)
     z1, z2, z3 = chained(q)
     # u = T2⁻¹ v: u1 = v2, u2 = v1 − v2 z2
     u = np.array([v[1], v[0] - v[1] * z2])
@@ -74,10 +104,25 @@ def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER):
     ])
     # B3 of (57) (square here, so B3⁺ = B3⁻¹)
     B3 = np.array([[z2 + g.L, z2 - g.L], [1.0, 1.0]]) / g.R
-    sliding = (g.c + abs(z3) / g.rho) * np.sign(s)
+    sliding = g.sliding_scale * (g.c + abs(z3) / g.rho) * switch(s, g)
     tau = np.linalg.solve(B3, Phi @ theta_hat - sliding)            # (31)
-    theta_hat_dot = -(Phi.T @ s) / g.Gam                            # (33), Γ diagonal
+    raw = Phi.T @ s
+    if g.adaptation == "sigma":                                     # σ-modification
+        raw = raw + g.sigma * theta_hat
+    else:
+        assert g.adaptation == "plain", g.adaptation
+    theta_hat_dot = -g.adapt_scale * np.linalg.solve(g.Gam, raw)   # (33)
     return tau, s, u_d, theta_hat_dot, e_w_dot
+
+
+def lyapunov(t, q, v, theta_hat, e_w, theta, g: Gains = PAPER) -> float:
+    """V of (40) with the 1/2 of (34): ½ sᵀM3 s + ½ θ̃ᵀΓθ̃ + ½ (z2² + z3²/ρ1)."""
+    _, s, _, _, _ = controller(t, q, v, theta_hat, e_w, g)
+    _, z2, z3 = chained(q)
+    m0, I0 = theta
+    M3 = np.array([[z2**2 * m0 + I0, z2 * m0], [z2 * m0, m0]])
+    tt = np.asarray(theta_hat) - np.asarray(theta)
+    return float(0.5 * s @ M3 @ s + 0.5 * tt @ g.Gam @ tt + 0.5 * (z2**2 + z3**2 / g.rho))
 
 
 def plant(q, v, tau, theta, g: Gains = PAPER, d=None):

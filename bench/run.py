@@ -207,7 +207,7 @@ def sympy_closed_loop(name: str = "unicycle"):
 
     d = codegen.derive(name)
     law = control_law(d)
-    sub1 = {z: d.Z[i] for i, z in enumerate(law.zs)}
+    sub1 = {z: law.zform.Z[i] for i, z in enumerate(law.zs)}
     uq = d.chained_form.T2inv * sp.Matrix(d.v)
     sub1.update({u: uq[i] for i, u in enumerate(law.us)})
     u_r, ur_dot = law.u_r.xreplace(sub1), law.ur_dot.xreplace(sub1)
@@ -329,7 +329,7 @@ def section_closed_loop(pkg, pkg_dir: Path, quick: bool) -> dict:
     pd = dict(zip(names, p, strict=True))
     expect = {"R": g.R, "L": g.L, "k_u1": g.k1, "k_u2": g.k2, "rho_1_1": g.rho, "c": g.c,
               "Lambda_1_1": 1.0, "Lambda_1_2": 0.0, "Lambda_2_1": 0.0, "Lambda_2_2": 1.0,
-              "Gamma_1": g.Gam[0], "Gamma_2": g.Gam[1], "sliding_scale": 1.0,
+              "Gamma_1": g.Gam[0, 0], "Gamma_2": g.Gam[1, 1], "sliding_scale": 1.0,
               "adapt_scale": 1.0}
     for k, val in expect.items():
         assert pd[k] == val, f"package default {k} = {pd[k]} != paper {val}"

@@ -2,8 +2,27 @@
 robust controller, following *Adaptive Robust Stabilization of Dynamic Nonholonomic Chained
 Systems* (J. Robotic Systems, 2001).
 
-Public API: :func:`list_models`, :func:`load_model`, :func:`derive`.
+Public API (the stages of the pipeline, each a function of the previous one's result):
+
+- :func:`list_models`, :func:`load_model`: the spec (:mod:`codegen.spec`);
+- :func:`derive`: the model derivation (7)-(22) with its checks (:mod:`codegen.model`);
+- :func:`verify`: the derivation's checks, the law's and the closed loop's;
+- :func:`generate`: law, CasADi functions, backends, compiled package (:mod:`codegen.pipeline`);
+- :func:`simulate`, :func:`sweep`: the closed loop of a generated package (:mod:`codegen.tools`).
+
+Examples
+--------
+>>> import codegen
+>>> "unicycle" in codegen.list_models()
+True
+>>> d = codegen.derive("unicycle")
+>>> d.ok, d.chains
+(True, [[1, 2]])
 """
+
+from __future__ import annotations
+
+from typing import Any
 
 from codegen.errors import CodegenError, ExpressionError, PropertyError, SpecError
 from codegen.model.derive import Derivation, derive
@@ -11,5 +30,20 @@ from codegen.spec.reader import ModelSpec, list_models, load_model
 
 __version__ = "0.1.0"
 
-__all__ = ["Derivation", "ModelSpec", "CodegenError", "ExpressionError", "PropertyError",
-           "SpecError", "derive", "list_models", "load_model", "__version__"]
+# imported on first use: they pull in casadi, jinja2 and the backends
+_LAZY = {"generate": "codegen.pipeline", "GenerateConfig": "codegen.pipeline",
+         "verify": "codegen.verification", "simulate": "codegen.tools.run",
+         "sweep": "codegen.tools.sweep"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'codegen' has no attribute {name!r}")
+
+
+__all__ = ["CodegenError", "Derivation", "ExpressionError", "GenerateConfig", "ModelSpec",
+           "PropertyError", "SpecError", "__version__", "derive", "generate", "list_models",
+           "load_model", "simulate", "sweep", "verify"]

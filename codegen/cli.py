@@ -66,7 +66,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from codegen.errors import PropertyError
     from codegen.model.derive import report_table
-    from codegen.verify import verify
+    from codegen.verification import verify
 
     try:
         d = verify(args.spec, chained=args.chained, progress=_progress(args.quiet),

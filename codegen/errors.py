@@ -72,11 +72,6 @@ class GenerationError(CodegenError):
         super().__init__(one_line(": ".join(str(p) for p in parts if p)))
 
 
-class SimulationError(CodegenError):
-    """A closed-loop simulation diverged (NaN, inf or blow-up)."""
-
-    exit_code = 1
-
 
 class ArgumentError(CodegenError, ValueError):
     """An argument of an API call is out of range (``runs=0``, ``dt=-1``): bad input.

@@ -2,14 +2,16 @@
 
 Everything on the "expected" side of these tests is typed in from the paper (Section 3
 and the unicycle of Section 4, eqs. 57-58) with numpy; nothing is taken from
-``codegen.control_law``. NOTES item 2: u_d2 uses u_d1 as printed in (23), so u̇_d needs
+``codegen.laws.paper``. NOTES item 2: u_d2 uses u_d1 as printed in (23), so u̇_d needs
 only measured q, v (ż1 = u1, ż2 = z3 u1, ż3 = u2 and ė_w = e_u). NOTES item 7: V of (40)
 carries the 1/2 of (34) in front of θ̃ᵀΓθ̃.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
+import sys
 from pathlib import Path
 
 import casadi as ca
@@ -17,10 +19,13 @@ import numpy as np
 import pytest
 
 import codegen
-from codegen.laws.paper import control_law
+from codegen.laws.paper import control_law, design_from
 from codegen.numeric.functions import build_casadi
 from codegen.spec.reader import MODELS_DIR
 from codegen.tools.simulate import import_package
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import handwritten as hw  # noqa: E402  (bench/: the one hand-written unicycle law)
 
 N_POINTS = 200
 RTOL = 1e-10
@@ -36,80 +41,20 @@ def unicycle_pkg(shared_package):
 # the law by hand (Section 3 specialised to the unicycle, Section 4)
 # ---------------------------------------------------------------------------------------
 
-def _gains(names, p) -> dict:
-    g = dict(zip(names, (float(x) for x in p), strict=True))
-    g["Lambda"] = np.array([[g["Lambda_1_1"], g["Lambda_1_2"]],
-                            [g["Lambda_2_1"], g["Lambda_2_2"]]])
-    g["Gamma"] = np.diag([g["Gamma_1"], g["Gamma_2"]])
-    return g
-
-
-def _switch(s, kind, phi):
-    if kind == "sign":
-        return np.sign(s)
-    if kind == "sat":
-        return np.clip(s / phi, -1.0, 1.0)
-    assert kind == "tanh"
-    return np.tanh(s / phi)
+def _gains(names, p, switching="sign", adaptation="plain"):
+    return hw.Gains.from_p(names, p, switching, adaptation)
 
 
 def hand_law(t, q, v, theta_hat, e_w, g, switching="sign", adaptation="plain") -> dict:
-    """Eqs. (23)-(27), (31), (33) for the unicycle (n1 = 3, L_h1 z3 = 0, Ψ = I)."""
-    x, y, th = q
-    v1, v2 = v
-    R, L, k1, k2, rho, c = g["R"], g["L"], g["k_u1"], g["k_u2"], g["rho_1_1"], g["c"]
-    Lam, Gam = g["Lambda"], g["Gamma"]
-    e_w = np.asarray(e_w, dtype=float)
-    theta_hat = np.asarray(theta_hat, dtype=float)
-    # Z = T1(q) and u = T2⁻¹ v (Section 4)
-    z1 = th
-    z2 = x * np.sin(th) - y * np.cos(th)
-    z3 = x * np.cos(th) + y * np.sin(th)
-    u = np.array([v2, v1 - v2 * z2])
-    # (23) with h = (z2² + z3²) sin t, u_d1 in the second row (NOTES item 2)
-    h = (z2**2 + z3**2) * np.sin(t)
-    ud1 = -k1 * z1 + h
-    ud2 = -(rho * z2 + 0.0) * ud1 - k2 * z3 + (Lam @ e_w)[1]
-    ud = np.array([ud1, ud2])
-    e_u = u - ud                      # (24)
-    e_w_dot = e_u                     # (25)
-    u_r = ud - Lam @ e_w              # (26)
-    s = e_u + Lam @ e_w               # (27) with ė_w = e_u
-    # u̇_d by the chain rule: ż1 = u1, ż2 = z3 u1, ż3 = u2, ∂/∂t, ė_w = e_u
-    zd1, zd2, zd3 = u[0], z3 * u[0], u[1]
-    ud1_dot = (-k1 * zd1 + 2 * (z2 * zd2 + z3 * zd3) * np.sin(t)
-               + (z2**2 + z3**2) * np.cos(t))
-    ud2_dot = -rho * (zd2 * ud1 + z2 * ud1_dot) - k2 * zd3 + (Lam @ e_w_dot)[1]
-    ur_dot = np.array([ud1_dot, ud2_dot]) - Lam @ e_u
-    # Φ of (58) at (u_r, u̇_r), with ż2 = z3 u1
-    Phi = np.array([
-        [z2**2 * ur_dot[0] + z2 * ur_dot[1] + z2 * zd2 * u_r[0], ur_dot[0]],
-        [z2 * ur_dot[0] + ur_dot[1] + zd2 * u_r[0], 0.0],
-    ])
-    B3 = np.array([[z2 + L, z2 - L], [1.0, 1.0]]) / R            # (57)
-    gain = g["sliding_scale"] * (c + abs(z3) / rho)
-    sw = _switch(s, switching, g["phi"])
-    tau = np.linalg.solve(B3, Phi @ theta_hat - gain * sw)        # (31), B3 square
-    raw = Phi.T @ s
-    if adaptation == "sigma":
-        raw = raw + g["sigma"] * theta_hat
-    else:
-        assert adaptation == "plain"
-    theta_hat_dot = -g["adapt_scale"] * np.linalg.solve(Gam, raw)  # (33)
-    return dict(tau=tau, s=s, u_d=ud, theta_hat_dot=theta_hat_dot, e_w_dot=e_w_dot,
-                Z=np.array([z1, z2, z3]), u=u)
+    """Eqs. (23)-(27), (31), (33) for the unicycle, by hand (``bench/handwritten.py``, the
+    benchmark's numpy baseline: one hand-written law for tests and benchmarks)."""
+    g = dataclasses.replace(g, switching=switching, adaptation=adaptation)
+    return dict(zip(CONTROLLER_OUT, hw.controller(t, q, v, theta_hat, e_w, g), strict=True))
 
 
 def hand_V(t, q, v, theta_hat, e_w, theta, g) -> float:
-    """(40) with the 1/2 of (34): ½ sᵀM3 s + ½ θ̃ᵀΓθ̃ + ½ (z2² + z3²/ρ1)."""
-    out = hand_law(t, q, v, theta_hat, e_w, g)
-    _, z2, z3 = out["Z"]
-    s = out["s"]
-    m0, I0 = theta
-    M3 = np.array([[z2**2 * m0 + I0, z2 * m0], [z2 * m0, m0]])
-    tt = np.asarray(theta_hat) - np.asarray(theta)
-    return float(0.5 * s @ M3 @ s + 0.5 * tt @ g["Gamma"] @ tt
-                 + 0.5 * (z2**2 + z3**2 / g["rho_1_1"]))
+    """(40) with the 1/2 of (34), by hand."""
+    return hw.lyapunov(t, q, v, theta_hat, e_w, theta, g)
 
 
 # ---------------------------------------------------------------------------------------
@@ -182,11 +127,10 @@ def test_p_layout_names_the_gains(unicycle_pkg):
         assert k in names, k
     g = _gains(names, meta["p_default"])
     # Section 4: R = 0.1, L = 1, k_u1 = 0.2, k_u2 = 1, ρ1 = 1, c = 0.5, Λ = I, Γ = 10 I
-    assert (g["R"], g["L"], g["k_u1"], g["k_u2"], g["rho_1_1"], g["c"]) == (
-        0.1, 1.0, 0.2, 1.0, 1.0, 0.5)
-    np.testing.assert_array_equal(g["Lambda"], np.eye(2))
-    np.testing.assert_array_equal(g["Gamma"], 10 * np.eye(2))
-    assert g["sliding_scale"] == 1.0 and g["adapt_scale"] == 1.0
+    assert (g.R, g.L, g.k1, g.k2, g.rho, g.c) == (0.1, 1.0, 0.2, 1.0, 1.0, 0.5)
+    np.testing.assert_array_equal(g.Lam, np.eye(2))
+    np.testing.assert_array_equal(g.Gam, 10 * np.eye(2))
+    assert g.sliding_scale == 1.0 and g.adapt_scale == 1.0
     assert meta["theta_names"] == ["m0", "I0"]
     assert meta["switching"] == "sign" and meta["adaptation"] == "plain"
 
@@ -260,7 +204,7 @@ def variant(tmp_path_factory):
         if (switching, adaptation) not in cache:
             spec = _variant_spec(tmp_path_factory.mktemp("variant"), switching, adaptation)
             law = control_law(codegen.derive(spec))
-            f = build_casadi(law, f"unicycle_{switching}").functions["controller"]
+            f = build_casadi(design_from(law), f"unicycle_{switching}").functions["controller"]
             cache[switching, adaptation] = spec, law, f
         return cache[switching, adaptation]
 
@@ -294,10 +238,10 @@ def test_sat_boundary_layer_is_linear_inside_and_saturates_outside(variant):
         got = [np.array(x).ravel() for x in f(t, q, v, th, ew, defaults)]
         s = got[1]
         assert _rel(got[0], hand_law(t, q, v, th, ew, g, "sat", "sigma")["tau"]) <= RTOL
-        if np.all(np.abs(s) > g["phi"]):
+        if np.all(np.abs(s) > g.phi):
             n_out += 1
             assert _rel(got[0], hand_law(t, q, v, th, ew, g, "sign")["tau"]) <= RTOL
-        elif np.all(np.abs(s) < g["phi"]):
+        elif np.all(np.abs(s) < g.phi):
             n_in += 1
             # inside the layer the sat law differs from the sgn law
             assert _rel(got[0], hand_law(t, q, v, th, ew, g, "sign")["tau"]) > 1e-6

@@ -18,8 +18,9 @@ PUBLIC_MODULES = [
     "codegen.model.derive",
     "codegen.pipeline",
     "codegen.tools.simulate",
+    "codegen.tools.run",
     "codegen.tools.sweep",
-    "codegen.verify",
+    "codegen.verification",
 ]
 
 #: what ``import codegen`` must offer (README, "Python API")

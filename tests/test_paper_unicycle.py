@@ -2,11 +2,14 @@
 
 import sympy as sp
 
+from codegen.laws.paper import z_form
+
 
 def _paper_objects(d):
     m0, I0, R, L = (sp.Symbol(n, positive=True) for n in ("m0", "I0", "R", "L"))
-    z2 = d.Z[1]
-    z2dot = (d.Z[1:2, :].jacobian(d.q) * d.S * sp.Matrix(d.v))[0]
+    Z = z_form(d).Z  # Z = Ψ T1(q), Ψ = I for the unicycle (n = 3)
+    z2 = Z[1]
+    z2dot = (Z[1:2, :].jacobian(d.q) * d.S * sp.Matrix(d.v))[0]
     ur1, urd1, urd2 = d.xi[0], d.xidot[0], d.xidot[1]
     M3 = sp.Matrix([[z2**2 * m0 + I0, z2 * m0], [z2 * m0, m0]])
     C3 = sp.Matrix([[z2 * z2dot * m0, 0], [m0 * z2dot, 0]])
@@ -24,7 +27,7 @@ def test_transform_is_the_papers(derived):
     d = derived("unicycle")
     x, y, th = d.q
     assert list(d.X) == [th, x * sp.sin(th) - y * sp.cos(th), x * sp.cos(th) + y * sp.sin(th)]
-    assert d.Psi == sp.eye(3)
+    assert z_form(d).Psi == sp.eye(3)
     u = d.T2.inv() * sp.Matrix(d.v)
     # u1 = v2, u2 = v1 - v2 x2
     assert sp.simplify(u[0] - d.v[1]) == 0

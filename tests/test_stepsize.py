@@ -20,7 +20,7 @@ import pytest
 
 import cli
 import codegen
-from codegen.laws.paper import control_law
+from codegen.laws import design_law
 from codegen.numeric import stepsize
 from codegen.numeric.functions import build_casadi
 from codegen.pipeline import GenerateConfig, generate
@@ -34,7 +34,7 @@ STATE_NAMES = ["x", "y", "theta", "v1", "v2", "m0_hat", "I0_hat", "e_w1", "e_w2"
 @functools.cache
 def _law(spec: str):
     d = codegen.derive(spec)
-    law = control_law(d)
+    law = design_law(d)
     return d, law, build_casadi(law, d.spec.name)
 
 
@@ -123,7 +123,7 @@ def test_sat_switching_keeps_its_own_law_with_the_same_rate(tmp_path):
     sat = _with(ROOT / "codegen/models/unicycle.toml", tmp_path, 'switching = "sign"',
                 'switching = "sat"', "unicycle_sat.toml")
     d = codegen.derive(str(sat))
-    law = control_law(d)
+    law = design_law(d)
     assert stepsize.smooth_law(law) is law
     est = stepsize.estimate_step_size(d, law)
     ref = stepsize.estimate_step_size(*_law("unicycle"))

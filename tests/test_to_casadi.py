@@ -12,7 +12,8 @@ import sympy as sp
 from conftest import GENERATED_MODELS as MODELS  # noqa: E402
 
 from codegen.errors import GenerationError
-from codegen.numeric.functions import Translator
+from codegen.laws.paper import z_form
+from codegen.numeric.translate import Translator
 from codegen.tools.simulate import import_package
 
 RTOL = 1e-10
@@ -200,7 +201,7 @@ def test_functions_match_sympy(name, derived, package):
     theta = np.array(meta["theta_true"])
     draw = _sampler(d, meta, seed=11)
     compile_ = _numeric(d, meta)
-    exact = {k: compile_(A) for k, A in (("Z", d.Z), ("u", d.T2.inv() * sp.Matrix(d.v)),
+    exact = {k: compile_(A) for k, A in (("Z", z_form(d).Z), ("u", d.T2.inv() * sp.Matrix(d.v)),
                                          ("M3", d.M3), ("C3", d.C3), ("G3", d.G3),
                                          ("B3", d.B3), ("N", d.N), ("Phi", d.Phi))}
     for _ in range(50):

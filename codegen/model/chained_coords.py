@@ -12,11 +12,11 @@ from codegen.model.derive import Derivation
 from codegen.symbolic.core import simp
 
 
-def invert_T1(d: Derivation) -> dict | None:
-    """q = T1⁻¹(Z) in closed form, or None: eliminate unknowns that enter an equation
-    alone, then solve what is left as a linear system (enough for the bundled models)."""
-    zs = d.skew.zs
-    eqs = [sp.expand(zs[i] - d.Z[i]) for i in range(len(zs))]
+def invert_T1(d: Derivation, Z: sp.Matrix, zs: tuple[sp.Symbol, ...]) -> dict | None:
+    """q from zs = Z(q) in closed form, or None, for chained coordinates Z(q) (T1, or Ψ T1
+    of a law): eliminate unknowns that enter an equation alone, then solve what is left
+    as a linear system (enough for the bundled models)."""
+    eqs = [sp.expand(zs[i] - Z[i]) for i in range(len(zs))]
     unknown = list(d.q)
     sol: dict = {}
     while unknown:
@@ -48,15 +48,8 @@ def invert_T1(d: Derivation) -> dict | None:
     return sol
 
 
-def in_chained_coordinates(d: Derivation, A: sp.Matrix, sub: dict | None = None
-                           ) -> sp.Matrix | None:
-    """A(q, v) as a function of Z and u, when T1 inverts in closed form (else None).
-
-    ``sub`` is q = T1⁻¹(Z) from :func:`invert_T1`, computed here when not given.
-    """
-    sub = invert_T1(d) if sub is None else sub
-    if sub is None:
-        return None
+def in_chained_coordinates(d: Derivation, A: sp.Matrix, sub: dict) -> sp.Matrix:
+    """A(q, v) as a function of Z and u, given q = T1⁻¹(Z) from :func:`invert_T1`."""
     v_of_u = d.T2 * sp.Matrix(d.u)
     sub_v = {vi: v_of_u[i] for i, vi in enumerate(d.v)}
     return A.subs(sub_v).subs(sub).applyfunc(lambda e: sp.factor(simp(sp.expand_trig(e))))

@@ -110,10 +110,6 @@ class Derivation:
     @property
     def C2(self): return self.transformed.C2
     @property
-    def Psi(self): return self.skew.Psi
-    @property
-    def Z(self): return self.skew.Z
-    @property
     def M3(self): return self.skew.M3
     @property
     def C3(self): return self.skew.C3
@@ -135,8 +131,6 @@ class Derivation:
     def theta(self): return self.regressor.theta
     @property
     def base(self) -> tuple[BaseParam, ...]: return self.regressor.base
-    @property
-    def rho(self): return self.skew.rho
 
     @property
     def ok(self) -> bool:
@@ -173,6 +167,19 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     checked between stages. Sympy running out of stack or memory, or overflowing a float
     (``RecursionError``, ``MemoryError``, ``OverflowError``), is a :class:`ResourceError`
     naming the stage. Both are bad input (exit code 2), not failed properties.
+
+    Examples
+    --------
+    >>> import codegen
+    >>> d = codegen.derive("unicycle")
+    >>> d.X.T  # the chained coordinates T1(q) of (8)
+    Matrix([[theta, x*sin(theta) - y*cos(theta), x*cos(theta) + y*sin(theta)]])
+    >>> d.M3
+    Matrix([
+    [I0 + m0*(x*sin(theta) - y*cos(theta))**2, m0*(x*sin(theta) - y*cos(theta))],
+    [         m0*(x*sin(theta) - y*cos(theta)),                               m0]])
+    >>> [c.name for c in d.checks if not c.ok]
+    []
     """
     seconds = _TIME_LIMIT.get() if time_limit is None else time_limit
     _check_time_limit(seconds)

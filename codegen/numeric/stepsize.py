@@ -34,18 +34,15 @@ spec's default case with the spec's own law, whose Lyapunov function V (40) must
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
-from codegen.laws.paper import ControlLaw
+from codegen.laws.design import LawDesign
 from codegen.model.derive import Derivation
 from codegen.model.reduction import Check
-from codegen.model.regressor import base_value
 from codegen.numeric.functions import CasadiModel, build_casadi
 
 #: |hλ| where RK4's stability region ends on the negative real axis
@@ -121,29 +118,26 @@ def nice_step(x: float) -> float:
     return float(f"5e{e - 1}")  # pragma: no cover - 1e{e} <= x always
 
 
-def smooth_law(law: ControlLaw) -> ControlLaw:
+def smooth_law(law: LawDesign) -> LawDesign:
     """The law with sgn(s) replaced by its boundary layer tanh(s/φ) (Remark 4.1); a law
     that is already "sat" or "tanh" is returned as it is."""
-    if law.switching != "sign":
-        return law
-    phi = law.gains.phi
-    sliding = law.sliding.replace(sp.sign, lambda a: sp.tanh(a / phi))
-    return dataclasses.replace(law, sliding=sliding, switching="tanh")
+    return law.smooth()
 
 
 def closed_loop_jacobian(cm: CasadiModel) -> ca.Function:
     """J(t, x, theta, p) = ∂f/∂x of the undisturbed closed loop x' = f(t, x), and f itself
     (the right-hand side that ``sim_step`` integrates, composed from the package's
     ``controller`` and ``plant``)."""
-    n, m, pt = cm.n, cm.m, cm.p_theta
-    x = ca.SX.sym("x", n + m + pt + m)
+    lay = cm.layout
+    x = ca.SX.sym("x", lay.x.size)
     t = ca.SX.sym("t")
     theta = ca.SX.sym("theta", cm.n_phys)
     p = ca.SX.sym("p", cm.n_params)
-    q, v, th, ew = x[:n], x[n:n + m], x[n + m:n + m + pt], x[n + m + pt:]
-    tau, _s, _ud, thd, ewd = cm.functions["controller"](t, q, v, th, ew, p)
-    qd, vd = cm.functions["plant"](q, v, tau, ca.DM.zeros(m), theta, p)
-    f = ca.vertcat(qd, vd, thd, ewd)
+    parts = lay.x.split(x)
+    out = cm.functions["controller"](t=t, p=p, **parts)
+    qd, vd = cm.functions["plant"](parts["q"], parts["v"], out["tau"], ca.DM.zeros(cm.m),
+                                   theta, p)
+    f = ca.vertcat(qd, vd, *[out[f"{name}_dot"] for name in lay.controller])
     return ca.Function("closed_loop_jacobian", [t, x, theta, p], [ca.jacobian(f, x), f],
                        ["t", "x", "theta", "p"], ["J", "f"])
 
@@ -172,14 +166,17 @@ class Case:
     T: float
 
 
-def default_case(d: Derivation, law: ControlLaw, cm: CasadiModel) -> Case:
-    """x = [q, v, θ̂, e_w] at the spec's initial state and at the target (Z = 0, u = 0,
-    e_w = 0, θ̂ = θ̂(0)); q from ``simulation.q0`` or from Z0 as the package computes it."""
+def default_case(d: Derivation, law: LawDesign, cm: CasadiModel) -> Case:
+    """x = [q, v, controller states] at the spec's initial state and at the target (Z = 0,
+    u = 0, the controller states at their initial values: θ̂ = θ̂(0), e_w = 0); q from
+    ``simulation.q0`` or from Z0 as the package computes it."""
     spec = d.spec
     sim = spec.simulation
-    p = np.array(law.gains.defaults, dtype=float)
+    p = np.array(law.defaults, dtype=float)
     theta = np.array([u.true for u in spec.unknown], dtype=float)
-    th0 = np.array([base_value(b, spec, "estimate") for b in d.base], dtype=float)
+    lay = cm.layout.x
+    init = np.concatenate([np.zeros(0)] + [np.array(lay.block(k).initial, dtype=float)
+                                         for k in cm.layout.controller])
     if sim.q0 is not None:
         q0 = np.array(sim.q0, dtype=float)
     else:
@@ -187,9 +184,8 @@ def default_case(d: Derivation, law: ControlLaw, cm: CasadiModel) -> Case:
         q0 = q_from_Z(cm, Z0, p)
     v0 = np.array(sim.v0, dtype=float) if sim.v0 is not None else np.zeros(cm.m)
     q_star = q_from_Z(cm, np.zeros(cm.n), p)
-    zeros = np.zeros(cm.m)
-    return Case(x0=np.concatenate([q0, v0, th0, zeros]),
-                x_target=np.concatenate([q_star, zeros, th0, zeros]),
+    return Case(x0=np.concatenate([q0, v0, init]),
+                x_target=np.concatenate([q_star, np.zeros(cm.m), init]),
                 theta=theta, p=p, dt=float(sim.dt), T=float(sim.T))
 
 
@@ -283,7 +279,7 @@ def _point(label: str, J: ca.Function, times: tuple[float, ...], x: np.ndarray,
                  dt_sampled=min(map(sampled_limit, eigs)), fastest=eigs[k])
 
 
-def estimate_step_size(d: Derivation, law: ControlLaw, cm: CasadiModel | None = None
+def estimate_step_size(d: Derivation, law: LawDesign, cm: CasadiModel | None = None
                        ) -> StepSize:
     """The closed-loop spectrum at the initial state and at the target, and the largest
     safe dt for RK4 and for the sampled controller.
@@ -300,7 +296,7 @@ def estimate_step_size(d: Derivation, law: ControlLaw, cm: CasadiModel | None = 
         _point("the initial state", J, (0.0,), case.x0, case),
         _point("the target", J, TARGET_TIMES, case.x_target, case),
     )
-    return StepSize(switching=smooth.switching, phi=float(case.p[law.gains.names.index("phi")]),
+    return StepSize(switching=smooth.switching, phi=float(case.p[law.parameter_names.index("phi")]),
                     points=points, dt_rk4=round_down(min(pt.dt_rk4 for pt in points)),
                     dt_sampled=round_down(min(pt.dt_sampled for pt in points)),
                     spec_dt=case.dt)
@@ -342,7 +338,7 @@ class ClosedLoopRun:
         return Check("closed loop: V (40) decreases", self.ok, how, detail)
 
 
-def closed_loop_run(d: Derivation, law: ControlLaw, cm: CasadiModel, T: float | None = None,
+def closed_loop_run(d: Derivation, law: LawDesign, cm: CasadiModel, T: float | None = None,
                     dt: float | None = None, chunk: int = 1000) -> ClosedLoopRun:
     """Run ``cm.sim_step`` (CasADi VM, no compiler) from the spec's initial state without
     disturbance for T (default min(2 s, simulation.T)) at dt (default simulation.dt)."""
@@ -375,12 +371,12 @@ def closed_loop_run(d: Derivation, law: ControlLaw, cm: CasadiModel, T: float | 
     return ClosedLoopRun(T=T, dt=dt, steps=N, V=V, diverged_at=None)
 
 
-def step_checks(d: Derivation, law: ControlLaw | None = None,
+def step_checks(d: Derivation, law: LawDesign | None = None,
                 cm: CasadiModel | None = None) -> tuple[Check, ...]:
     """The two checks of ``verify``: the step size and the closed-loop run."""
-    from codegen.laws.paper import control_law
+    from codegen.laws import design_law
 
-    law = law if law is not None else control_law(d)
+    law = law if law is not None else design_law(d)
     cm = cm if cm is not None else build_casadi(law, d.spec.name)
     out = []
     for name, how, run in (
@@ -395,11 +391,3 @@ def step_checks(d: Derivation, law: ControlLaw | None = None,
             # no initial state or target q (Newton), a singular or non-finite Jacobian
             out.append(Check(name, False, how, f"could not be evaluated: {exc}"))
     return tuple(out)
-
-
-def state_names(d: Derivation) -> list[str]:
-    """Names of x = [q, v, θ̂, e_w]: the coordinates, v1.., NAME_hat per base parameter,
-    e_w1.."""
-    return ([s.name for s in d.q] + [s.name for s in d.v]
-            + [f"{s.name}_hat" for s in d.theta]
-            + [f"e_w{i + 1}" for i in range(len(d.v))])

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-from codegen.model.chained_coords import in_chained_coordinates
+from codegen.laws.paper.zform import z_coordinates as law_zs
+from codegen.model.chained_coords import in_chained_coordinates, invert_T1
 from codegen.model.derive import Derivation
 from codegen.spec.reader import ModelSpec, list_models, load_model
 
@@ -34,7 +35,7 @@ def _objects(d: Derivation) -> dict:
     tau = sp.Symbol("B3^+") * (sp.Symbol("Phi") * sp.Symbol("theta_hat") + sp.Symbol("Y0")
                               - sp.Symbol("sliding"))
     return {
-        "S": d.S, "T1": d.X, "T2": d.T2, "Psi": d.Psi, "Z": d.Z, "M1": d.M1, "C1": d.C1,
+        "S": d.S, "T1": d.X, "T2": d.T2, "Psi": law.zform.Psi, "Z": law.zform.Z, "M1": d.M1, "C1": d.C1,
         "G1": d.G1, "B1": d.B1, "M3": d.M3, "C3": d.C3, "G3": d.G3, "B3": d.B3, "Phi": d.Phi,
         "Y0": d.Y0,
         "theta": [sp.Eq(b.symbol, b.definition, evaluate=False) for b in d.base],
@@ -59,12 +60,11 @@ def show(d: Derivation, what: list[str] | None = None, latex: bool = False,
         if k not in SHOWABLE:
             raise SpecError("--what", k, f"unknown object; choose from {', '.join(SHOWABLE)}")
     objs = _objects(d)
-    if chained_coords:
+    sub = invert_T1(d, objs["Z"], law_zs(d)) if chained_coords else None
+    if sub is not None:
         for k in ("M3", "C3", "G3", "B3", "Phi", "Y0"):
             if k in keys:
-                alt = in_chained_coordinates(d, objs[k])
-                if alt is not None:
-                    objs[k] = alt
+                objs[k] = in_chained_coordinates(d, objs[k], sub)
     fmt = sp.latex if latex else (lambda e: sp.pretty(e, use_unicode=True, wrap_line=False))
     out = [f"# {d.spec.name}: q = ({', '.join(map(str, d.q))}), v = "
            f"({', '.join(map(str, d.v))}), u = ({', '.join(map(str, d.u))})"]

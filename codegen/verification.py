@@ -1,9 +1,10 @@
 """Every property check of ``verify``: the derivation's, then the closed loop's.
 
 The derivation (stages (7)-(22)) establishes the model's properties; when they hold, the
-law (23)-(33) is built and its closed loop checked numerically (step size, a short run
-whose V (40) decreases, :mod:`codegen.stepsize`). The time budget covers both, as in
-:func:`codegen.emit.generate`.
+law (23)-(33) is built, with its own checks (the skew-symmetric chained form (20)), and its
+closed loop checked numerically (step size, a short run whose V (40) decreases,
+:mod:`codegen.numeric.stepsize`). The time budget covers both, as in
+:func:`codegen.pipeline.generate`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,15 @@ def verify(spec: ModelSpec | str, chained: str = "spec", *,
 
     A failed check is a row of ``d.checks`` (``d.ok`` is False); a stage that cannot go on
     raises :class:`~codegen.errors.PropertyError` whose ``checks`` are the rows so far.
+
+    Examples
+    --------
+    >>> import codegen
+    >>> v = codegen.verify("unicycle")
+    >>> v.ok
+    True
+    >>> [c.name for c in v.checks][-3:]
+    ['skew-symmetric chained form (20)', 'step size (fastest closed-loop time constant)', 'closed loop: V (40) decreases']
     """
     from codegen.numeric.stepsize import step_checks
     from codegen.pipeline import law_stage
@@ -36,4 +46,4 @@ def verify(spec: ModelSpec | str, chained: str = "spec", *,
     say("control law (23)-(33)")
     law, cm = law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
     say("step size and closed-loop run")
-    return dataclasses.replace(d, checks=d.checks + step_checks(d, law, cm))
+    return dataclasses.replace(d, checks=d.checks + law.checks + step_checks(d, law, cm))

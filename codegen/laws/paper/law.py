@@ -15,32 +15,10 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from codegen.errors import SpecError
+from codegen.laws.paper.gains import Gains, heat_function, paper_gains, switch
+from codegen.laws.paper.zform import ZForm, z_form
 from codegen.model.derive import Derivation
-from codegen.model.regressor import gamma_matrix
-from codegen.spec.names import Gain
 from codegen.symbolic.core import simp, simp_matrix
-
-
-@dataclass(frozen=True)
-class Gains:
-    """Symbols of the runtime parameters p, in the order of the generated ``p`` vector."""
-
-    known: tuple[sp.Symbol, ...]
-    k_u: tuple[sp.Symbol, ...]
-    rho: tuple[sp.Symbol, ...]
-    c: sp.Symbol
-    Lambda: sp.Matrix
-    Gamma_inv: sp.Matrix
-    gamma_syms: tuple[sp.Symbol, ...]
-    phi: sp.Symbol
-    sigma: sp.Symbol
-    sliding_scale: sp.Symbol
-    adapt_scale: sp.Symbol
-    heat: tuple[sp.Symbol, ...]
-    names: tuple[str, ...]
-    symbols: tuple[sp.Symbol, ...]
-    defaults: tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -56,6 +34,7 @@ class ControlLaw:
     """
 
     derivation: Derivation
+    zform: ZForm
     gains: Gains
     t: sp.Symbol
     zs: tuple[sp.Symbol, ...]
@@ -81,93 +60,12 @@ class ControlLaw:
     Bplus_z: sp.Matrix | None = None
 
 
-def _gains(d: Derivation) -> Gains:
-    spec = d.spec
-    ct = spec.controller
-    m = len(d.v)
-    p = len(d.theta)
-    names: list[str] = []
-    syms: list[sp.Symbol] = []
-    vals: list[float] = []
-
-    def add(sym: sp.Symbol, val: float) -> sp.Symbol:
-        names.append(sym.name)
-        syms.append(sym)
-        vals.append(float(val))
-        return sym
-
-    known = tuple(add(s, v) for s, v in spec.known)
-    k_u = tuple(add(Gain(f"k_u{i + 1}", positive=True), ct.k_u[i]) for i in range(m))
-    rho = []
-    for j, row in enumerate(d.rho):
-        for i, s in enumerate(row):
-            rho.append(add(s, ct.rho[j][i]))
-    c = add(Gain("c", positive=True), ct.c)
-    Lam = sp.Matrix(m, m, lambda i, j: add(Gain(f"Lambda_{i + 1}_{j + 1}", real=True),
-                                           ct.Lambda[i][j]))
-    Gam = gamma_matrix(spec, d.base)
-    diagonal = all(Gam[i][j] == 0 for i in range(p) for j in range(p) if i != j)
-    if diagonal:
-        gsyms = tuple(add(Gain(f"Gamma_{i + 1}", positive=True), Gam[i][i])
-                      for i in range(p))
-        Ginv = sp.diag(*[1 / g for g in gsyms]) if p else sp.zeros(0, 0)
-    else:
-        if p > 3:
-            raise SpecError(spec.source, "controller.Gamma",
-                            "a non-diagonal Gamma is supported up to 3 x 3; give a diagonal")
-        G = sp.Matrix(p, p, lambda i, j: Gain(f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}",
-                                                   real=True))
-        gsyms = []
-        for i in range(p):
-            for j in range(i, p):
-                gsyms.append(add(G[i, j], Gam[i][j]))
-        gsyms = tuple(gsyms)
-        Ginv = simp_matrix(G.inv())
-    phi = add(Gain("phi", positive=True), ct.phi)
-    sigma = add(Gain("sigma", nonnegative=True), ct.sigma)
-    # ablation switches (1 = the paper's law): scale the sliding term and the adaptation
-    sliding_scale = add(Gain("sliding_scale", nonnegative=True), 1.0)
-    adapt_scale = add(Gain("adapt_scale", nonnegative=True), 1.0)
-    heat = []
-    h = ct.heat
-    for nm, vals_ in (("heat_a", h.a), ("heat_b", h.b), ("heat_beta", h.beta)):
-        for i, val in enumerate(vals_):
-            heat.append(add(Gain(f"{nm}{i + 1}", real=True), val))
-    return Gains(known=known, k_u=k_u, rho=tuple(rho), c=c, Lambda=Lam, Gamma_inv=Ginv,
-                 gamma_syms=gsyms, phi=phi, sigma=sigma, sliding_scale=sliding_scale,
-                 adapt_scale=adapt_scale, heat=tuple(heat), names=tuple(names),
-                 symbols=tuple(syms), defaults=tuple(vals))
-
-
-def heat_function(kind: str, Z2: list[sp.Symbol], t: sp.Symbol, g: Gains) -> sp.Expr:
-    """h(Z2, t) of Remark 3.1."""
-    if kind == "norm2_sin":
-        return sum((z**2 for z in Z2), sp.Integer(0)) * sp.sin(t)
-    k = len(Z2)
-    a = g.heat[:k]
-    if kind == "sin_sum":
-        beta = g.heat[k:2 * k]
-        return sum((a[j] * sp.sin(beta[j] * t) * Z2[j] for j in range(k)), sp.Integer(0))
-    b, beta = g.heat[k:2 * k], g.heat[2 * k:3 * k]
-    return sum((a[j] * sp.tanh(b[j] * Z2[j] / 2) * sp.sin(beta[j] * t) for j in range(k)),
-               sp.Integer(0))
-
-
-def switch(s: sp.Expr, kind: str, phi: sp.Symbol) -> sp.Expr:
-    """sgn(s) (paper), sat(s/φ) boundary layer, or tanh(s/φ) (Remark 4.1)."""
-    if kind == "sign":
-        return sp.sign(s)
-    if kind == "sat":
-        return sp.Max(-1, sp.Min(1, s / phi))
-    return sp.tanh(s / phi)
-
-
 def control_law(d: Derivation) -> ControlLaw:
     """Eqs. (23)-(27), (31), (33) and (35) for the model of ``d``."""
     spec = d.spec
     ct = spec.controller
-    sk = d.skew
-    g = _gains(d)
+    sk = z_form(d)
+    g = paper_gains(d, sk)
     n, m, p = len(d.q), len(d.v), len(d.theta)
     t = sp.Symbol("t", real=True)
     zs = sk.zs
@@ -181,7 +79,7 @@ def control_law(d: Derivation) -> ControlLaw:
     ud = sp.zeros(m, 1)
     ud[0] = -g.k_u[0] * zs[0] + heat
     rho_it = iter(g.rho)
-    rho_by_chain = [[next(rho_it) for _ in row] for row in d.rho]
+    rho_by_chain = [[next(rho_it) for _ in row] for row in sk.rho]
     sliding_gain = g.c
     for j, ch in enumerate(sk.z_index):
         z_end = zs[ch[-1]]
@@ -223,8 +121,8 @@ def control_law(d: Derivation) -> ControlLaw:
                 w = w / rho_by_chain[j][k - 1]
             V2 += sp.Rational(1, 2) * w * zs[idx] ** 2
     assert n == len(zs)
-    Phi_z, Y0_z, Bplus_z = _chained_versions(d, Bplus)
-    return ControlLaw(derivation=d, gains=g, t=t, zs=zs, us=us, e_w=e_w, theta_hat=th,
+    Phi_z, Y0_z, Bplus_z = _chained_versions(d, sk, Bplus)
+    return ControlLaw(derivation=d, zform=sk, gains=g, t=t, zs=zs, us=us, e_w=e_w, theta_hat=th,
                       heat=heat, ud=ud, ud_dot=ud_dot, e_u=e_u, u_r=u_r,
                       ur_dot=ur_dot, s=s, sliding=sliding, Bplus=Bplus,
                       phis=phis, theta_hat_dot=theta_hat_dot, V2=simp(V2),
@@ -236,7 +134,7 @@ def control_law(d: Derivation) -> ControlLaw:
 MAX_N_CHAINED_COORDS = 4
 
 
-def _chained_versions(d: Derivation, Bplus: sp.Matrix):
+def _chained_versions(d: Derivation, zf: ZForm, Bplus: sp.Matrix):
     """Φ, Y0 and B3⁺ in (Z, u) when T1 inverts in closed form, verified against the q-forms.
 
     The controller computes Z and u anyway, and these forms are much smaller (for the
@@ -247,11 +145,11 @@ def _chained_versions(d: Derivation, Bplus: sp.Matrix):
 
     if len(d.q) > MAX_N_CHAINED_COORDS:
         return None, None, None
-    sub = invert_T1(d)
+    sub = invert_T1(d, zf.Z, zf.zs)
     if sub is None:
         return None, None, None
     out = []
-    back = {z: d.Z[i] for i, z in enumerate(d.skew.zs)}
+    back = {z: zf.Z[i] for i, z in enumerate(zf.zs)}
     u_q = d.chained_form.T2inv * sp.Matrix(d.v)
     back.update({u: u_q[i] for i, u in enumerate(d.u)})
     for A in (d.Phi, d.Y0, Bplus):

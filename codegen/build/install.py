@@ -1,0 +1,103 @@
+"""Install a package directory atomically: refuse foreign targets, lock, write, swap.
+
+Nothing the generator did not create is replaced: :func:`check_target` runs before the
+work and again under the lock, and the swap uses renames only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import stat
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+
+from codegen.errors import GenerationError
+
+
+def install(target: Path, files: Mapping[str, str], fill: Callable[[Path], None]) -> None:
+    """Write ``files`` (relative path → text) into a fresh temporary directory next to
+    ``target``, let ``fill`` add to it (serialized functions, the compiled library), then
+    swap it into place under the lock. On any failure ``target`` is left as it was."""
+    with lock(target):
+        check_target(target)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        try:
+            for rel, text in files.items():
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                (tmp / rel).write_text(text)
+            fill(tmp)
+            os.chmod(tmp, 0o755)
+            swap(tmp, target)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+def check_target(target: Path) -> None:
+    """Refuse (one line, exit 2) to write ``target`` unless it is free or ours to replace.
+
+    Ours: an empty directory, or one holding a ``metadata.json`` that this generator wrote
+    for a model of the same name. Files, symlinks and any other directory are the user's.
+    """
+    out = target.parent
+    if out.exists() and not out.is_dir() or out.is_symlink() and not out.is_dir():
+        raise GenerationError(str(out), "--out", "is not a directory")
+    if not os.path.lexists(target):
+        return
+    if target.is_symlink() or not target.is_dir():
+        raise GenerationError(str(target), "exists and is not a directory this generator "
+                              "made; refusing to replace it (remove it or choose --out)")
+    if not any(target.iterdir()):
+        return
+    try:
+        meta = json.loads((target / "metadata.json").read_text(encoding="utf-8"))
+        ours = (isinstance(meta, dict) and meta.get("name") == target.name
+                and str(meta.get("generator", "")).startswith("nhcodegen "))
+    except (OSError, ValueError):
+        ours = False
+    if not ours or (target / "metadata.json").is_symlink():
+        raise GenerationError(str(target), "exists and holds no metadata.json of a package "
+                              "this generator made; refusing to replace it (remove it or "
+                              "choose --out)")
+
+@contextlib.contextmanager
+def lock(target: Path) -> Iterator[None]:
+    """An exclusive lock on ``OUT/.NAME.lock``: created if missing, never truncated, and
+    never through a symlink (O_NOFOLLOW), so the lock cannot damage another file."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    lockfile = target.parent / f".{target.name}.lock"
+    try:
+        fd = os.open(lockfile, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise GenerationError(str(lockfile), f"cannot open the lock file ({exc.strerror}; "
+                              "a symlink is refused)") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise GenerationError(str(lockfile), "the lock file is not a regular file")
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+def swap(tmp: Path, target: Path) -> None:
+    """Replace ``target`` by ``tmp`` with renames only, so a crash leaves one of the two."""
+    if os.path.lexists(target):
+        # onto an empty directory of our own: rename never replaces anything of the user's
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.rename(target, old)
+        try:
+            os.rename(tmp, target)
+        except BaseException:
+            os.rename(old, target)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.rename(tmp, target)

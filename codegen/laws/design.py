@@ -1,0 +1,110 @@
+"""What a control law hands to the numeric stage: :class:`LawDesign`.
+
+A law is built from a finished model derivation (which holds no gains) and describes the
+controller as a straight-line program: each :class:`Let` binds new symbols to sympy
+expressions in the measured q, v, the time t, the runtime parameters p, the controller
+states and the symbols of earlier lets. The numeric stage translates the lets in order, so
+a subexpression named once is one node in the compiled graph, and it needs to know nothing
+about the law beyond this record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import sympy as sp
+
+from codegen.model.derive import Derivation
+from codegen.model.reduction import Check
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One entry of the runtime parameter vector p (known constants first, then gains)."""
+
+    name: str
+    symbol: sp.Symbol
+    default: float
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """A state of the controller, advanced by ``dot`` (symbols bound by the program)."""
+
+    name: str
+    symbols: tuple[sp.Symbol, ...]
+    initial: tuple[float, ...]
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Let:
+    """``symbols := value`` (a column), one line of the controller's program."""
+
+    symbols: tuple[sp.Symbol, ...]
+    value: sp.Matrix
+
+
+@dataclass(frozen=True)
+class LawDesign:
+    """A control law for one derivation.
+
+    - ``program``: the controller from measured (t, q, v), the states and p; it binds
+      ``Z`` and ``u`` (the chained coordinates and inputs, for monitoring), ``tau`` and
+      the derivative of every state;
+    - ``monitor``: lets that may also use the physical parameters θ, binding ``V``;
+    - ``outputs``: names → the symbols that hold them, at least ``Z``, ``u``, ``tau``,
+      ``V`` and ``<state>_dot`` for each state;
+    - ``smooth``: the law with its discontinuous switch replaced by a boundary layer
+      (for linearisation), or None when the law is smooth already.
+    """
+
+    kind: str
+    derivation: Derivation
+    t: sp.Symbol
+    parameters: tuple[Parameter, ...]
+    states: tuple[ControllerState, ...]
+    program: tuple[Let, ...]
+    monitor: tuple[Let, ...]
+    outputs: dict[str, tuple[sp.Symbol, ...]]
+    checks: tuple[Check, ...]
+    switching: str
+    #: outputs of the ``controller`` function besides τ and the state derivatives
+    reported: tuple[str, ...] = ()
+    smoothing: Callable[[LawDesign], LawDesign] | None = None
+    #: the law's own pieces, for display and tests (the paper law: a ``ControlLaw``)
+    detail: object = None
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def defaults(self) -> tuple[float, ...]:
+        return tuple(p.default for p in self.parameters)
+
+    def parameter(self, name: str) -> Parameter:
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def bound(self, output: str) -> sp.Matrix:
+        """The expression the program binds to the symbols of ``outputs[output]``."""
+        syms = self.outputs[output]
+        for let in (*self.program, *self.monitor):
+            if let.symbols == syms:
+                return let.value
+        raise KeyError(f"the program binds no let to the output {output!r}")
+
+    def smooth(self) -> LawDesign:
+        """The law for linearisation: itself when smooth, else its boundary-layer version."""
+        return self if self.smoothing is None else self.smoothing(self)
+
+    def replaced(self, **changes: object) -> LawDesign:
+        return dataclasses.replace(self, **changes)
+
+
+__all__ = ["ControllerState", "LawDesign", "Let", "Parameter"]

@@ -1,0 +1,85 @@
+"""The closed loop x' = f(t, x) of plant and law, and its fixed-step RK4 steps.
+
+x = [q, v, controller states…] (the law's :class:`~codegen.numeric.catalogue.StateLayout`);
+w = τ_d3, the disturbance in the chained input coordinates, held over a step, enters the
+plant as τ_d1 = T2⁻ᵀ τ_d3. y = [Z, u, τ, V] at (t, x).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import casadi as ca
+
+from codegen.laws.design import LawDesign
+from codegen.numeric.catalogue import StateLayout
+
+Field = Callable[[ca.SX, ca.SX], ca.SX]
+
+
+def rk4(f: Field, t: ca.SX, x: ca.SX, h: ca.SX, k1: ca.SX) -> ca.SX:
+    """One classical Runge-Kutta step of x' = f(t, x) from (t, x), given k1 = f(t, x)."""
+    k2 = f(t + h / 2, x + h / 2 * k1)
+    k3 = f(t + h / 2, x + h / 2 * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str, controller, plant,
+                      function) -> tuple[ca.Function, ca.Function]:
+    """``sim_step`` (τ continuous in the RK4 stages) and ``sim_step_sampled`` (τ held over
+    the step like a digital controller, the controller states advanced by Euler)."""
+    d = des.derivation
+    x = ca.SX.sym("x", layout.x.size)
+    t, h = ca.SX.sym("t"), ca.SX.sym("h")
+    w = ca.SX.sym("w", len(d.v))
+    theta = ca.SX.sym("theta", len(d.spec.unknown))
+    P = ca.SX.sym("p", len(des.parameters))
+    q_sym = ca.SX.sym("q", len(d.q))
+    T2inv = ca.Function("T2inv", [q_sym, P], [_translate_T2inv(des, q_sym, P)])
+    names = layout.controller
+
+    def field(tt: ca.SX, xx: ca.SX, tau: ca.SX | None = None) -> tuple[ca.SX, dict]:
+        parts = layout.x.split(xx)
+        c = controller(des, tt, parts["q"], parts["v"], parts, P,
+                       theta if tau is None else None)
+        dist = ca.mtimes(T2inv(parts["q"], P).T, w)  # τ_d1 = T2⁻ᵀ τ_d3
+        qd, vd = plant(des, parts["q"], parts["v"], c["tau"] if tau is None else tau, dist,
+                       theta, P)
+        return ca.vertcat(qd, vd, *[c[f"{n}_dot"] for n in names]), c
+
+    k1, c1 = field(t, x)
+    y = ca.vertcat(*[c1[b.name] for b in layout.y.blocks])
+    x_next = rk4(lambda tt, xx: field(tt, xx)[0], t, x, h, k1)
+    held = rk4(lambda tt, xx: field(tt, xx, c1["tau"])[0], t, x, h, k1)
+    nq = layout.x.size - sum(layout.x.block(n).size for n in names)
+    xs_next = ca.vertcat(held[:nq], x[nq:] + h * k1[nq:])
+    ins, names_in = [x, t, w, theta, P, h], ["x", "t", "w", "theta", "p", "h"]
+    return (function(f"{prefix}_sim_step", ins, [x_next, y], names_in, ["x_next", "y"]),
+            function(f"{prefix}_sim_step_sampled", ins, [xs_next, y], names_in,
+                     ["x_next", "y"]))
+
+
+def _translate_T2inv(des: LawDesign, q: ca.SX, P: ca.SX) -> ca.SX:
+    from codegen.numeric.functions import translator
+
+    d = des.derivation
+    return translator(des, q, ca.SX.sym("_v", len(d.v)), P).matrix(d.chained_form.T2inv)
+
+
+def chunked(step: ca.Function, name: str, K: int) -> ca.Function:
+    """K closed-loop steps as one function (a compiled loop, not a Python for-loop).
+
+    Inputs x0, t (1 × K), w (m × K) and the constants θ, p, h; outputs all K next states
+    and the K outputs y(t_k, x_k).
+    """
+    acc = step.mapaccum(f"{name}_acc", K)
+    x0 = ca.MX.sym("x", step.size1_in(0))
+    t = ca.MX.sym("t", 1, K)
+    w = ca.MX.sym("w", step.size1_in(2), K)
+    th = ca.MX.sym("theta", step.size1_in(3))
+    p = ca.MX.sym("p", step.size1_in(4))
+    h = ca.MX.sym("h")
+    xs, ys = acc(x0, t, w, th, p, h)
+    return ca.Function(name, [x0, t, w, th, p, h], [xs, ys],
+                       ["x", "t", "w", "theta", "p", "h"], ["x_next", "y"])
