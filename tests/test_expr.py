@@ -1,4 +1,4 @@
-"""Tests of ``codegen.expr``: safe parsing of (untrusted) spec expression strings."""
+"""Tests of ``codegen.spec.expr``: safe parsing of (untrusted) spec expression strings."""
 
 from __future__ import annotations
 
@@ -682,18 +682,23 @@ def test_injections_are_refused_without_running_code(text: str) -> None:
 
 
 def test_the_module_never_evaluates_python() -> None:
-    """No eval/exec/compile/__import__, no sympify/S()/sympy's parse_expr in codegen/expr.py."""
-    tree = ast.parse(Path(expr_module.__file__).read_text(encoding="utf-8"))
+    """No eval/exec/compile/__import__, no sympify/S()/sympy's parse_expr in codegen/spec/
+    (expr.py, the parser expr_parser.py, grammar.py and the spec reader's modules)."""
+    spec_dir = Path(expr_module.__file__).parent
+    modules = sorted(spec_dir.glob("*.py"))
+    assert {"expr.py", "expr_parser.py", "grammar.py"} <= {m.name for m in modules}
     bare = {"eval", "exec", "compile", "__import__", "sympify", "S", "lambdify"}
     attributes = {"eval", "exec", "sympify", "S", "parse_expr", "lambdify", "parse"}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call):
-            func = node.func
-            if isinstance(func, ast.Name):
-                assert func.id not in bare, ast.unparse(node)
-            elif isinstance(func, ast.Attribute) and func.attr in attributes:
-                # the only allowed one: ast.parse (builds a tree, runs nothing)
-                assert ast.unparse(func) == "ast.parse", ast.unparse(node)
+    for module in modules:
+        tree = ast.parse(module.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call):
+                func = node.func
+                if isinstance(func, ast.Name):
+                    assert func.id not in bare, (module.name, ast.unparse(node))
+                elif isinstance(func, ast.Attribute) and func.attr in attributes:
+                    # the only allowed one: ast.parse (builds a tree, runs nothing)
+                    assert ast.unparse(func) == "ast.parse", (module.name, ast.unparse(node))
 
 
 # --------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ import unicodedata
 
 import sympy as sp
 
-from codegen.spec.expr import CONSTANTS, FUNCTIONS
+from codegen.spec.grammar import CONSTANTS, FUNCTIONS
 
 #: longest accepted name; model names also become file, module and C identifier prefixes
 MAX_NAME_LENGTH = 64
@@ -40,7 +40,7 @@ _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 _INTERNAL = set(FUNCTIONS) | set(CONSTANTS) | {"t", "E", "I", "oo", "nan", "zoo", "S", "N"}
 _INTERNAL_PATTERN = re.compile(
     r"^(v|u|z|xi|xidot|e_w|theta_hat|tau_d)\d+$|^_|_dot$")
-#: runtime parameter names of the gains (control_law._gains), in p beside the known constants
+#: runtime parameter names of the law's gains (codegen.laws), in p beside the known constants
 GAIN_NAMES = {"c", "phi", "sigma", "sliding_scale", "adapt_scale"}
 _GAIN_PATTERN = re.compile(
     r"^(k_u\d+|rho_\d+_\d+|Lambda_\d+_\d+|Gamma_\d+(_\d+)?|heat_(a|b|beta)\d+)$")

@@ -457,7 +457,6 @@ def _parse_chained(rd: TreeReader, data: dict, syms: dict, n: int, m: int) -> Ch
     return ChainedSpec(h1=h1, h2=h2, T1=T1, T2=T2, chains=chains)
 
 
-
 _SIMULATION_KEYS = {"q0", "Z0", "v0", "T", "dt", "disturbance", "hold", "seed"}
 
 
