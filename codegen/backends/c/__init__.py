@@ -1,29 +1,79 @@
 """The C backend: a standalone controller (``NAME_controller.c/.h``, ``main.c``), plain
-C99 with libm only, from the catalogue's fused ``step``."""
+C99 with libm only, from the catalogue's fused ``step``.
+
+The struct fields, the ``arg[i]``/``res[i]`` bindings of the step and the start values of
+``init`` are generated from the catalogue (``metadata["functions"]["step"]`` and
+``metadata["state_layout"]``): one field per controller state, in the layout's order.
+"""
 
 from __future__ import annotations
+
+import re
 
 import casadi as ca
 
 from codegen.backends.common import PackageInput, casadi_c, environment, header
+from codegen.errors import GenerationError
 
 #: the backend's folder under ``templates/``
 TEMPLATES = "c"
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def controller_states(meta: dict) -> list[dict]:
+    """The controller states of ``metadata``, in ``state_layout["controller"]`` order: name,
+    size, the C array length (at least 1: C has no zero-length arrays) and the start value
+    (None when it is all zeros, set by a loop instead of a table)."""
+    blocks = {b["name"]: b for b in meta["state_layout"]["x"]}
+    out = []
+    for name in meta["state_layout"]["controller"]:
+        if not _IDENTIFIER.match(name):
+            raise GenerationError("C backend", f"controller state {name!r} is no C identifier")
+        b = blocks[name]
+        initial = [float(v) for v in b.get("initial", [0.0] * b["size"])]
+        out.append({"name": name, "size": b["size"], "c_size": max(b["size"], 1),
+                    "initial": initial if any(v != 0.0 for v in initial) else None})
+    return out
+
+
+def step_bindings(meta: dict) -> tuple[list[str], list[str]]:
+    """The C expression bound to each input (``arg[i]``) and output (``res[i]``) of the
+    step, by the names of its catalogue entry."""
+    states = meta["state_layout"]["controller"]
+    ins = {"t": "&t", "q": "q", "v": "v", "p": "c->p", "dt": "&dt",
+           **{s: f"c->{s}" for s in states}}
+    outs = {"tau": "tau", "status": "&status", **{f"{s}_next": f"{s}_next" for s in states}}
+    step = meta["functions"]["step"]
+    try:
+        return ([ins[p["name"]] for p in step["inputs"]],
+                [outs[p["name"]] for p in step["outputs"]])
+    except KeyError as exc:
+        raise GenerationError("C backend", f"the step has a port {exc.args[0]!r} the C "
+                              "controller does not know") from None
+
+
+def _block_size(blocks: list[dict], name: str) -> int:
+    return next((b["size"] for b in blocks if b["name"] == name), 0)
 
 
 def render(inp: PackageInput) -> dict[str, str]:
     """The controller's header and source and an example ``main.c``."""
-    spec, name, cm = inp.spec, inp.name, inp.model
+    spec, name, meta = inp.spec, inp.name, inp.metadata
     step = inp.catalogue.functions["step"]
     # its own copy of the step under another C name, so that it links next to
     # NAME_functions.c in one program
     ins = step.sx_in()
     c_step = ca.Function(f"{name}_controller_eval", ins, step.call(ins), step.name_in(),
                          step.name_out())
+    x, y = meta["state_layout"]["x"], meta["state_layout"]["y"]
+    p_port = next(p for p in meta["functions"]["step"]["inputs"] if p["name"] == "p")
+    step_args, step_res = step_bindings(meta)
     ctx = dict(
-        header_c=header(spec, "//"), name=name, n=cm.n, m=cm.m, r=cm.r, p_theta=cm.p_theta,
-        n_params=cm.n_params, p_default=inp.law.defaults, p_names=inp.law.parameter_names,
-        theta_hat0=inp.metadata["theta_hat0"], guard=f"{name.upper()}_CONTROLLER_H",
+        header_c=header(spec, "//"), name=name, n=_block_size(x, "q"), m=_block_size(x, "v"),
+        r=_block_size(y, "tau"), p_theta=_block_size(x, "theta_hat"),
+        n_params=p_port["rows"] * p_port["cols"], p_default=inp.law.defaults,
+        p_names=inp.law.parameter_names, states=controller_states(meta),
+        step_args=step_args, step_res=step_res, guard=f"{name.upper()}_CONTROLLER_H",
         sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w(),
         c_step=c_step.name(), casadi_step_c=casadi_c([c_step], f"{name}_controller.c"))
     env = environment()

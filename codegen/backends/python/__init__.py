@@ -1,6 +1,8 @@
 """The Python backend: an importable package that needs only numpy and casadi.
 
-Files: ``__init__.py`` (rendered from ``templates/python``: the per-model part),
+Files: ``__init__.py`` (rendered from ``templates/python``: the per-model part, the
+header and the docstring), ``_runtime.py`` (:mod:`~codegen.backends.python.runtime`
+copied verbatim: the same code in every package, driven by the package's catalogue),
 ``metadata.json`` (:mod:`~codegen.backends.python.metadata`), and the CasADi C of every
 function of the catalogue in two translation units, compiled into ``NAME_functions.so``
 by :mod:`codegen.build`.
@@ -9,6 +11,7 @@ by :mod:`codegen.build`.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from codegen.backends.common import PackageInput, casadi_c, environment, header
 
@@ -16,6 +19,13 @@ from codegen.backends.common import PackageInput, casadi_c, environment, header
 TEMPLATES = "python"
 #: the closed-loop functions, about half of the C: compiled as a second translation unit
 SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled")
+#: the runtime module, copied into every package as ``_runtime.py``
+RUNTIME = Path(__file__).with_name("runtime.py")
+
+
+def runtime_source() -> str:
+    """The text of ``_runtime.py``: :mod:`codegen.backends.python.runtime`, verbatim."""
+    return RUNTIME.read_text(encoding="utf-8")
 
 
 def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
@@ -27,17 +37,16 @@ def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
 
 
 def render(inp: PackageInput) -> dict[str, str]:
-    """``metadata.json``, the CasADi C and ``__init__.py``."""
-    spec, name, cm = inp.spec, inp.name, inp.model
+    """``metadata.json``, the CasADi C, ``__init__.py`` and ``_runtime.py``."""
+    spec, name = inp.spec, inp.name
     fns = inp.catalogue.functions
     order = sorted(fns)
     files = {"metadata.json": json.dumps(inp.metadata, indent=2, sort_keys=True) + "\n"}
     for src, keys in c_sources(name, order).items():
         body = casadi_c([fns[k] for k in keys], src)
         files[src] = "\n".join(header(spec, "//")) + "\n" + body
-    ctx = dict(header_py=header(spec, "#"), name=name, function_names=order, n=cm.n, m=cm.m,
-               r=cm.r, p_theta=cm.p_theta, n_phys=cm.n_phys, n_params=cm.n_params,
-               summary=spec.summary)
+    ctx = dict(header_py=header(spec, "#"), name=name, summary=spec.summary)
     files["__init__.py"] = environment().get_template(
         f"{TEMPLATES}/package_init.py.j2").render(**ctx)
+    files["_runtime.py"] = runtime_source()
     return files

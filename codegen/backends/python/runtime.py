@@ -1,0 +1,703 @@
+"""The runtime of a generated controller package: the same file in every package.
+
+nhcodegen copies this module verbatim into each package as ``_runtime.py``; the package's
+``__init__.py`` (the per-model part, rendered from ``templates/python``) re-exports its
+public names. Everything model-specific comes from the ``metadata.json`` next to this
+file: the names, the defaults and the function catalogue (``"functions"``: every compiled
+function's named inputs and outputs; ``"state_layout"``: the named blocks of the
+closed-loop state x and output y, and the controller states). No index is written here:
+the sizes, the controller's buffers and the slices of a simulation all follow the
+catalogue, so a law with other controller states runs unchanged.
+
+Needs only numpy and casadi. Importing this file outside a generated package fails: it
+loads the package it sits in (its own directory, from ``__file__``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+_HERE = Path(__file__).resolve().parent
+
+with open(_HERE / "metadata.json", encoding="utf-8") as _fh:
+    metadata: dict[str, Any] = json.load(_fh)
+
+_NAME: str = metadata["name"]
+#: the catalogue: every compiled function's named inputs and outputs
+CATALOGUE: dict[str, dict[str, list[dict[str, Any]]]] = metadata["functions"]
+_FUNCTION_NAMES = tuple(sorted(CATALOGUE))
+#: the controller states, blocks of x after q and v (``step`` takes X, returns X_next)
+CONTROLLER_STATES: tuple[str, ...] = tuple(metadata["state_layout"]["controller"])
+
+
+def block_slices(blocks: Sequence[Mapping[str, Any]]) -> dict[str, slice]:
+    """The slice of each named block of a layout (``metadata["state_layout"]["x"]``, ...)."""
+    return {b["name"]: slice(b["offset"], b["offset"] + b["size"]) for b in blocks}
+
+
+def port(function: str, name: str, outputs: bool = False) -> dict[str, Any]:
+    """The catalogue entry (name, rows, cols) of one input (or output) of a function."""
+    for entry in CATALOGUE[function]["outputs" if outputs else "inputs"]:
+        if entry["name"] == name:
+            return entry
+    raise KeyError(f"{_NAME}: {function} has no {'output' if outputs else 'input'} {name!r}")
+
+
+#: the slices of the closed-loop state x and output y by block name
+X_BLOCKS = block_slices(metadata["state_layout"]["x"])
+Y_BLOCKS = block_slices(metadata["state_layout"]["y"])
+#: the default start value of each controller state
+INITIAL = {b["name"]: np.array(b["initial"], dtype=float)
+           for b in metadata["state_layout"]["x"] if "initial" in b}
+NX = sum(sl.stop - sl.start for sl in X_BLOCKS.values())
+NY = sum(sl.stop - sl.start for sl in Y_BLOCKS.values())
+#: y blocks with a single entry named like the block (V): a 1-D column of ``SimResult``
+_SCALARS = frozenset(b["name"] for b in metadata["state_layout"]["y"]
+                     if b["names"] == [b["name"]])
+
+
+def _size(sl: slice | None) -> int:
+    return 0 if sl is None else sl.stop - sl.start
+
+
+def _built_from(fns: Mapping[str, Any]) -> str:
+    """The spec sha256 that a set of functions was generated from (their ``spec_info``)."""
+    raw = np.asarray(fns["spec_info"]()["sha256"], dtype=float).reshape(-1)
+    return bytes(int(x) for x in raw).hex()
+
+
+def _load_library(path: str | Path) -> dict[str, Any]:
+    importer = ca.Importer(str(path), "dll")
+    return {k: ca.external(f"{_NAME}_{k}", importer) for k in _FUNCTION_NAMES}
+
+
+def _load_private_copy(lib: Path) -> dict[str, Any]:
+    """``lib`` loaded from a copy under a unique file name, then unlinked: the dynamic
+    loader hands back a library it already loaded from the same path (a package
+    regenerated in this process) instead of reading the new file."""
+    import tempfile  # only here: it takes longer to import than the rest of the package
+
+    for where in (_HERE, None):  # next to the package; the temp dir if that is read-only
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{_NAME}_functions-", suffix=".so", dir=where)
+        except OSError:
+            continue
+        try:
+            with os.fdopen(fd, "wb") as dst, open(lib, "rb") as src:
+                dst.write(src.read())
+            return _load_library(tmp)
+        finally:
+            os.unlink(tmp)
+    raise RuntimeError("no writable directory for a private copy")
+
+
+def _load_functions() -> tuple[dict[str, Any], bool]:
+    sha = metadata["spec_sha256"]
+    lib = _HERE / f"{_NAME}_functions.so"
+    if lib.is_file():
+        try:
+            fns = _load_library(lib)
+            got = _built_from(fns)
+            if got != sha:  # an earlier library of this path, still loaded in this process?
+                fns = _load_private_copy(lib)
+                got = _built_from(fns)
+            if got == sha:
+                return fns, True
+            warnings.warn(f"{_NAME}: {lib.name} was built from another spec (sha256 "
+                          f"{got[:12]}..., metadata.json: {sha[:12]}...); using the "
+                          "serialized CasADi functions", stacklevel=2)
+        except RuntimeError as exc:  # e.g. a library built for another machine
+            warnings.warn(f"{_NAME}: cannot load {lib.name} ({exc}); using the serialized "
+                          "CasADi functions", stacklevel=2)
+    else:
+        warnings.warn(f"{_NAME}: no compiled library {lib.name}; using the serialized "
+                      "CasADi functions (slower). Regenerate with a C compiler to compile.",
+                      stacklevel=2)
+    fns = {k: ca.Function.load(str(_HERE / "casadi" / f"{k}.casadi")) for k in _FUNCTION_NAMES}
+    got = _built_from(fns)
+    if got != sha:
+        raise ImportError(f"{_NAME}: {_HERE} is inconsistent: its functions were built from "
+                          f"spec sha256 {got[:12]}..., metadata.json says {sha[:12]}...; "
+                          "regenerate the package")
+    return fns, False
+
+
+functions, compiled = _load_functions()
+
+N_Q = _size(X_BLOCKS["q"])
+N_V = _size(X_BLOCKS["v"])
+N_TAU = _size(Y_BLOCKS["tau"])
+N_THETA = _size(X_BLOCKS.get("theta_hat"))
+N_PHYS = int(port("sim_chunk", "theta")["rows"])
+N_P = int(port("step", "p")["rows"])
+#: rows of the disturbance τ_d3 (one per velocity)
+_N_W = int(port("sim_chunk", "w")["rows"])
+P_NAMES = tuple(metadata["p_names"])
+P_DEFAULT = np.array(metadata["p_default"], dtype=float)
+THETA_HAT0 = np.array(metadata["theta_hat0"], dtype=float)
+THETA_TRUE = np.array(metadata["theta_true"], dtype=float)
+#: the spec's known bound of |tau_d3| (c must exceed it), compiled into ``spec_info``
+TAU_MAX = float(functions["spec_info"]()["tau_max"])
+#: ``simulate`` refuses runs whose trajectory arrays would take more bytes (``max_bytes=``)
+MAX_BYTES = 2 * 1024 ** 3
+#: a closed-loop state beyond ±BLOW_UP (or NaN, inf) is a divergence
+BLOW_UP = 1e8
+
+#: codes of the compiled step's ``status`` (the C ``NAME_controller_step`` returns the
+#: same; 1 there is a failed evaluation)
+STEP_OK, STEP_BAD_INPUT, STEP_BAD_DT, STEP_NOT_FINITE = 0, 2, 3, 4
+
+
+class SimulationError(RuntimeError):
+    """The closed loop diverged: NaN, inf or blow-up."""
+
+
+# the gains in p by role (the known constants come first; their names never look like gains)
+_GAINS = {nm: i for i, nm in enumerate(P_NAMES) if i >= len(metadata["known"])}
+
+
+def _gains_named(stem: str, parts: int = 1) -> tuple[tuple[str, int], ...]:
+    """The gains STEM + n (with parts=2: STEM + n_k), e.g. k_u1, rho_1_1, heat_beta2."""
+    out = []
+    for nm, i in _GAINS.items():
+        rest = nm[len(stem):].split("_") if nm.startswith(stem) else []
+        if len(rest) == parts and all(r.isdigit() for r in rest):
+            out.append((nm, i))
+    return tuple(out)
+
+
+_POSITIVE = _gains_named("k_u") + _gains_named("rho_", 2)
+_NONNEG = tuple((nm, _GAINS[nm]) for nm in ("sigma", "sliding_scale", "adapt_scale"))
+_NONZERO = _gains_named("heat_a") + _gains_named("heat_b") + _gains_named("heat_beta")
+_BETA = tuple(i for _, i in _gains_named("heat_beta"))
+_LAMBDA = [[_GAINS[f"Lambda_{i + 1}_{j + 1}"] for j in range(N_V)] for i in range(N_V)]
+_GAMMA: list[list[int | None]]
+if "Gamma_1" in _GAINS or N_THETA == 0:
+    _GAMMA = [[_GAINS[f"Gamma_{i + 1}"] if i == j else None for j in range(N_THETA)]
+              for i in range(N_THETA)]
+else:
+    _GAMMA = [[_GAINS[f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}"] for j in range(N_THETA)]
+              for i in range(N_THETA)]
+
+
+def _check_gains(p: np.ndarray) -> None:
+    """The spec parser's rules on the controller gains, with its messages."""
+    def fail(key: str, problem: str) -> ValueError:
+        return ValueError(f"{_NAME}: parameter {key}: {problem}")
+
+    for nm, i in _POSITIVE:
+        if p[i] <= 0:
+            raise fail(nm, f"must be positive, got {p[i]}")
+    c = p[_GAINS["c"]]
+    if c <= 0:
+        raise fail("c", f"must be positive, got {c}")
+    if c <= TAU_MAX:
+        raise fail("c", f"c = {c} must exceed tau_max = {TAU_MAX} (c = tau_max + eps)")
+    eig = np.linalg.eigvals(p[_LAMBDA])
+    if not np.all(eig.real > 0):
+        raise fail("Lambda", "needs all eigenvalues in the right half plane, got "
+                   + ", ".join(f"{e:.3g}" for e in eig))
+    if N_THETA:
+        G = np.array([[0.0 if k is None else p[k] for k in row] for row in _GAMMA])
+        if np.any(np.linalg.eigvalsh(G) <= 0):
+            raise fail("Gamma", "must be symmetric positive definite")
+    for _, i in _NONZERO:
+        if p[i] == 0:
+            raise fail("heat", "a_j, b_j and beta_j must be non-zero (Remark 3.1)")
+    if len(set(p[list(_BETA)].tolist())) != len(_BETA):
+        raise fail("heat.beta", "beta_j must be distinct (Remark 3.1)")
+    if p[_GAINS["phi"]] <= 0:
+        raise fail("phi", f"must be positive, got {p[_GAINS['phi']]}")
+    for nm, i in _NONNEG:
+        if p[i] < 0:
+            raise fail(nm, f"must be non-negative, got {p[i]}")
+
+
+def params(p: Any = None, **overrides: Any) -> np.ndarray:
+    """The runtime parameter vector p: defaults, then a dict/array ``p``, then keywords.
+
+    Checked like the spec (see the package docstring): a ValueError names the parameter.
+    """
+    out = P_DEFAULT.copy()
+    if p is not None:
+        if isinstance(p, dict):
+            overrides = {**p, **overrides}
+        else:
+            arr = np.asarray(p, dtype=float).reshape(-1)
+            if arr.shape != (N_P,):
+                raise ValueError(f"{_NAME}: p must have {N_P} entries {P_NAMES}, got {arr.size}")
+            out = arr.copy()
+    for key, val in overrides.items():
+        if key not in P_NAMES:
+            raise ValueError(f"{_NAME}: unknown parameter {key!r}; known: {', '.join(P_NAMES)}")
+        if isinstance(val, (str, bytes, bool)):
+            raise ValueError(f"{_NAME}: parameter {key}: expected a number, got "
+                             f"{type(val).__name__}")
+        out[P_NAMES.index(key)] = float(val)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{_NAME}: parameters must be finite")
+    _check_gains(out)
+    return out
+
+
+def _vec(x: Any, size: int, what: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float).reshape(-1)
+    if arr.shape != (size,):
+        raise ValueError(f"{_NAME}: {what} must have {size} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{_NAME}: {what} must be finite, got {arr}")
+    return arr
+
+
+def _view(a: np.ndarray) -> Any:
+    """A memoryview of ``a``. Typed Any: numpy's stubs give ndarray no ``__buffer__`` before
+    Python 3.12, and typeshed's memoryview takes no floats or arrays on assignment (the
+    buffer protocol does)."""
+    return memoryview(a)  # type: ignore[arg-type,unused-ignore]
+
+
+class Bound:
+    """A CasADi function's buffer with arrays bound to its inputs and outputs by the names
+    of the catalogue entry ``key`` (a function's ``map`` has the same names). Keeps every
+    bound array alive: the buffer holds raw pointers only, so each array is checked to be
+    a contiguous float64 array of the port's size."""
+
+    __slots__ = ("arrays", "buf", "run", "_index", "_nnz")
+
+    def __init__(self, f: Any, key: str, **arrays: np.ndarray) -> None:
+        self.buf, self.run = f.buffer()
+        ports = CATALOGUE[key]
+        self._index = {p["name"]: (False, i) for i, p in enumerate(ports["inputs"])}
+        self._index.update({p["name"]: (True, i) for i, p in enumerate(ports["outputs"])})
+        self._nnz = {(False, i): f.nnz_in(i) for i in range(f.n_in())}
+        self._nnz.update({(True, i): f.nnz_out(i) for i in range(f.n_out())})
+        self.arrays: dict[str, np.ndarray] = {}
+        self.bind(**arrays)
+
+    def bind(self, **arrays: np.ndarray) -> None:
+        """Point the named inputs and outputs at these arrays."""
+        for name, a in arrays.items():
+            where = self._index.get(name)
+            if where is None:
+                raise KeyError(f"{_NAME}: no port {name!r} (known: {', '.join(self._index)})")
+            if (a.dtype != np.float64 or not a.flags.c_contiguous
+                    or a.size != self._nnz[where]):
+                raise ValueError(f"{_NAME}: port {name!r} needs {self._nnz[where]} contiguous "
+                                 f"float64 numbers, got {a.dtype} {a.shape}")
+            if where[0]:
+                self.buf.set_res(where[1], _view(a))
+            else:
+                self.buf.set_arg(where[1], _view(a))
+            self.arrays[name] = a
+
+
+def blown_up(xs: np.ndarray) -> np.ndarray:
+    """Which runs of closed-loop states ``xs`` (shape (..., steps, nx)) left
+    [-BLOW_UP, BLOW_UP] at some step: a 0-d array for one run (steps, nx), (R,) for R runs;
+    ``blown_up(xs[:, None])`` tells the steps of one run. NaN fails both comparisons, so a
+    NaN or inf counts too."""
+    return ~((xs.max(axis=(-2, -1)) <= BLOW_UP) & (xs.min(axis=(-2, -1)) >= -BLOW_UP))
+
+
+def run_chunks(bound: Bound, N: int, prepare: Callable[[int], Mapping[str, np.ndarray]]
+               ) -> Iterator[tuple[int, int, np.ndarray]]:
+    """The chunked closed loop: N steps of ``sim_chunk`` (or its map over runs, ``bound``),
+    metadata["chunk"] steps per compiled call.
+
+    Before chunk c, ``prepare(c)`` fills its inputs and gives the arrays to bind anew (by
+    port name; empty to keep the bound ones). After it, yields ``(c, valid, bad)``: the
+    steps of the chunk within N (the last chunk is padded) and :func:`blown_up` of those
+    rows of ``x_next`` (0-d for one run, (R,) for R runs).
+    """
+    K = metadata["chunk"]
+    for c in range(-(-N // K)):
+        bound.bind(**prepare(c))
+        bound.run()
+        valid = min(K, N - c * K)
+        yield c, valid, blown_up(bound.arrays["x_next"][..., :valid, :])
+
+
+def initial_state(q0: np.ndarray, v0: np.ndarray, **states: np.ndarray | None) -> np.ndarray:
+    """The closed-loop state x(0) block by block: q0, v0, then each controller state from
+    ``states`` (by name) or its default start value."""
+    x = np.empty(NX)
+    x[X_BLOCKS["q"]] = q0
+    x[X_BLOCKS["v"]] = v0
+    for s in CONTROLLER_STATES:
+        given = states.get(s)
+        x[X_BLOCKS[s]] = INITIAL[s] if given is None else given
+    return x
+
+
+_ARRAY = np.ndarray
+_TEXT_TYPES = (str, bytes, bytearray)
+_TEXT = frozenset((*_TEXT_TYPES, np.str_, np.bytes_))  # exact types: a cheap test per step
+_STEP_IN = [p["name"] for p in CATALOGUE["step"]["inputs"]]
+_STEP_OUT = [p["name"] for p in CATALOGUE["step"]["outputs"]]
+
+
+def _kept(names: Sequence[str]) -> str:
+    """"theta_hat and e_w were kept": the end of the refusal of a step."""
+    if not names:
+        return "the controller state was kept"
+    if len(names) == 1:
+        return f"{names[0]} was kept"
+    return f"{', '.join(names[:-1])} and {names[-1]} were kept"
+
+
+def _state_buffers() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Two buffers per controller state, sized by the step's catalogue."""
+    out = {}
+    for s in CONTROLLER_STATES:
+        entry = port("step", s)
+        size = int(entry["rows"]) * int(entry["cols"])
+        out[s] = (np.zeros(size), np.zeros(size))
+    return out
+
+
+class Controller:
+    """The adaptive robust law (31), (33) as a sampled controller loop.
+
+    ``step(t, q, v, dt)`` evaluates τ at the measured (q, v), then advances the controller
+    states (θ̂ and e_w) by one explicit Euler step of length dt. It runs the fused compiled
+    function ``step`` through the CasADi buffer interface with every argument bound once
+    (by the names of its catalogue entry); the controller states live in two buffer sets
+    that swap roles each step, so nothing is copied or allocated per call besides the
+    returned τ. A step whose τ or next state is not finite (or whose input is not) raises
+    ValueError and leaves the states as they were.
+
+    ``p`` and ``theta_hat0`` may be assigned: ``p`` is checked like ``params()`` (a dict
+    starts from the defaults) and copied into the bound buffer, so it holds from the next
+    step on; ``theta_hat0`` is checked and used by the next ``reset()``.
+    """
+
+    __slots__ = ("_p", "_theta_hat0", "_t", "_q", "_v", "_dt", "_tau", "_status", "_states",
+                 "_evals", "_qm", "_vm", "_tm", "_dtm", "_stm", "_cur", "_run", "_run_next")
+
+    def __init__(self, p: Any = None, theta_hat0: Any = None) -> None:
+        self._p = params(p)
+        self.theta_hat0 = theta_hat0
+        self._t = np.zeros(1)
+        self._q = np.zeros(N_Q)
+        self._v = np.zeros(N_V)
+        self._dt = np.zeros(1)
+        self._tau = np.zeros(N_TAU)
+        self._status = np.zeros(1)
+        self._states = _state_buffers()
+        self._evals: list[Bound] = []
+        plain = {"t": self._t, "q": self._q, "v": self._v, "p": self._p, "dt": self._dt,
+                 "tau": self._tau, "status": self._status}
+        for k in (0, 1):  # set k reads the states from buffer k, writes them to 1 - k
+            arrays = {**plain, **{s: pair[k] for s, pair in self._states.items()},
+                      **{f"{s}_next": pair[1 - k] for s, pair in self._states.items()}}
+            missing = [nm for nm in _STEP_IN + _STEP_OUT if nm not in arrays]
+            if missing:
+                raise ImportError(f"{_NAME}: the compiled step has ports {missing} that the "
+                                  "runtime does not know; regenerate the package")
+            self._evals.append(Bound(functions["step"], "step", **arrays))
+        # q, v, t, dt, status through memoryviews: cheaper per call than numpy assignment
+        self._qm, self._vm, self._tm, self._dtm, self._stm = (
+            _view(a) for a in (self._q, self._v, self._t, self._dt, self._status))
+        self.reset()
+
+    @property
+    def p(self) -> np.ndarray:
+        """The runtime parameters (a copy); assign to change them (checked, in place)."""
+        return self._p.copy()
+
+    @p.setter
+    def p(self, value: Any) -> None:
+        self._p[:] = params(value)  # the compiled step reads this very buffer
+
+    @property
+    def theta_hat0(self) -> np.ndarray:
+        """θ̂(0) of ``reset()`` (a copy); assign to change it (checked)."""
+        return self._theta_hat0.copy()
+
+    @theta_hat0.setter
+    def theta_hat0(self, value: Any) -> None:
+        self._theta_hat0 = (THETA_HAT0.copy() if value is None
+                            else _vec(value, N_THETA, "theta_hat0"))
+
+    def reset(self) -> None:
+        """Back to θ̂(0) and the other states' start values (e_w(0) = 0)."""
+        self._cur = 0
+        self._run, self._run_next = self._evals[0].run, self._evals[1].run
+        for s, pair in self._states.items():
+            pair[0][:] = self._theta_hat0 if s == "theta_hat" else INITIAL[s]
+
+    def state(self, name: str) -> np.ndarray:
+        """The current value of the controller state ``name`` (a copy)."""
+        return self._states[name][self._cur].copy()
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        return self.state("theta_hat")
+
+    @property
+    def e_w(self) -> np.ndarray:
+        return self.state("e_w")
+
+    def step(self, t: float, q: Any, v: Any, dt: float) -> np.ndarray:
+        """τ for the measured state; advances θ̂ and e_w by dt (> 0)."""
+        try:
+            if type(q) is _ARRAY and type(v) is _ARRAY:
+                self._qm[:] = q  # float64 vectors of the right size: the buffer protocol
+                self._vm[:] = v
+            elif type(q) in _TEXT or type(v) in _TEXT or len(q) != N_Q or len(v) != N_V:
+                raise ValueError  # a string would be read digit by digit
+            else:
+                self._q[:] = q
+                self._v[:] = v
+            self._tm[0] = t
+            self._dtm[0] = dt
+        except (TypeError, ValueError):  # another dtype or shape, or a refusal
+            self._convert(t, q, v, dt)
+        self._run()
+        if self._stm[0]:  # not STEP_OK: the swap below does not happen, the state is kept
+            raise ValueError(self._refusal(t, dt))
+        self._cur = 1 - self._cur
+        self._run, self._run_next = self._run_next, self._run
+        return self._tau.copy()
+
+    def _convert(self, t: Any, q: Any, v: Any, dt: Any) -> None:
+        try:
+            if (isinstance(q, _TEXT_TYPES) or isinstance(v, _TEXT_TYPES) or len(q) != N_Q
+                    or len(v) != N_V):
+                raise ValueError
+            self._q[:] = q
+            self._v[:] = v
+            self._tm[0] = t
+            self._dtm[0] = dt
+        except (TypeError, ValueError):
+            raise ValueError(f"{_NAME}: step needs numbers t and dt, q with {N_Q} and v with "
+                             f"{N_V} numbers, got t={t!r}, q={q!r}, v={v!r}, dt={dt!r}") from None
+
+    def _refusal(self, t: Any, dt: Any) -> str:
+        status = self._stm[0]
+        where = f"t={t}, q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}"
+        if status == STEP_BAD_INPUT:
+            return f"{_NAME}: step got a non-finite input: {where}"
+        if status == STEP_BAD_DT:
+            return f"{_NAME}: step needs dt > 0, got dt={dt!r}"
+        return (f"{_NAME}: step gave a non-finite tau or next state at {where} "
+                f"(tau = {self._tau.tolist()}); {_kept(CONTROLLER_STATES)}")
+
+
+class SimResult(dict):
+    """Arrays t, the blocks of x (q, v, theta_hat, e_w), the blocks of y (Z, u, tau, V),
+    and disturbance, theta, p, sampled (also as attributes)."""
+
+    __getattr__ = dict.__getitem__
+
+
+def _outputs(f: Any, **inputs: Any) -> dict[str, np.ndarray]:
+    """The outputs of a compiled function by name, its inputs given by name."""
+    return {k: np.array(v) for k, v in f(**inputs).items()}
+
+
+def q_from_Z(Z0: Any, q_guess: Any = None, p: Any = None, tol: float = 1e-12) -> np.ndarray:
+    """Solve Z(q) = Z0 for q by Newton's method (the transform is a local diffeomorphism)."""
+    pv = params(p)
+    Zf = functions["Z"]
+    Jf = functions["Z_jacobian"]
+    z_out = CATALOGUE["Z"]["outputs"][0]["name"]
+    j_out = CATALOGUE["Z_jacobian"]["outputs"][0]["name"]
+    q = np.zeros(N_Q) if q_guess is None else _vec(q_guess, N_Q, "q_guess")
+    Z0 = _vec(Z0, N_Q, "Z0")
+    for _ in range(100):
+        r = _outputs(Zf, q=q, p=pv)[z_out].reshape(-1) - Z0
+        if np.linalg.norm(r) < tol:
+            return q
+        q = q - np.linalg.solve(_outputs(Jf, q=q, p=pv)[j_out], r)
+    raise ValueError(f"{_NAME}: could not find q with Z(q) = {Z0}")
+
+
+def disturbance_signal(N: int, dt: float, seed: int | None = None, disturbance: Any = "paper",
+                       t0: float = 0.0) -> np.ndarray:
+    """The τ_d3 that ``simulate`` applies: an (N, m) array, row k held over step k.
+
+    ``"paper"`` is uniform in [-a, a] per component, held for metadata["simulation"]["hold"]
+    seconds and seeded; None gives zeros; a callable is sampled at t0 + k·dt; an (N, m)
+    array is checked and returned.
+    """
+    sim = metadata["simulation"]
+    if disturbance is None:
+        return np.zeros((N, _N_W))
+    if isinstance(disturbance, str):
+        if disturbance != "paper":
+            raise ValueError(f"{_NAME}: disturbance must be 'paper', None, an array or a "
+                             "callable")
+        rng = np.random.default_rng(int(sim["seed"] if seed is None else seed))
+        hold, amplitude = sim["hold"], sim["disturbance"]
+        n_hold = int(math.ceil(N * dt / hold)) + 1
+        samples = rng.uniform(-amplitude, amplitude, size=(n_hold, _N_W))
+        idx = np.floor(np.arange(N) * dt / hold + 1e-9).astype(np.intp)
+        return np.take(samples, idx, axis=0)
+    if callable(disturbance):
+        return np.array([_vec(disturbance(t0 + k * dt), _N_W, "disturbance(t)")
+                         for k in range(N)])
+    arr = np.asarray(disturbance, dtype=float)
+    if arr.shape != (N, _N_W):
+        raise ValueError(f"{_NAME}: a disturbance array must have shape ({N}, {_N_W})")
+    return arr
+
+
+def _steps(T: float, dt: float, max_bytes: Any) -> int:
+    """The number of steps N for (T, dt), checked against the memory budget."""
+    if not (dt > 0 and T > 0 and math.isfinite(T) and math.isfinite(dt)):
+        raise ValueError(f"{_NAME}: T and dt must be positive and finite")
+    if dt > T:
+        raise ValueError(f"{_NAME}: dt = {dt:g} is longer than T = {T:g}: no step to simulate")
+    try:
+        max_bytes = float(max_bytes)
+    except (TypeError, ValueError):
+        max_bytes = math.nan
+    if not max_bytes > 0:
+        raise ValueError(f"{_NAME}: max_bytes must be a positive number of bytes")
+    K = metadata["chunk"]
+    ratio = T / dt
+    N = round(ratio) if math.isfinite(ratio) else None
+    nbytes = 0
+    if N is not None:
+        padded = -(-N // K) * K
+        # X, Y, t (padded), the padded and the drawn disturbance, the hold indices
+        nbytes = 8 * ((padded + 1) * (NX + NY + 1) + padded * _N_W + N * (_N_W + 1))
+    if N is None or nbytes > max_bytes:
+        need = "more steps than a float holds (T / dt overflows)" if N is None else (
+            f"{N} steps, about {nbytes / 2 ** 30:.4g} GiB of trajectory arrays")
+        raise ValueError(f"{_NAME}: simulate(T={T:g}, dt={dt:g}) needs {need}, above "
+                         f"max_bytes = {max_bytes:.0f} ({max_bytes / 2 ** 30:.4g} GiB): shorten "
+                         "T, lengthen dt or raise max_bytes")
+    return N
+
+
+def _safe_step(sampled: bool) -> tuple[float, float] | None:
+    """(safe dt, suggested dt) of metadata["step_size"] for RK4 or the sampled controller,
+    or None when the generator could not estimate them."""
+    st = metadata.get("step_size")
+    if not st:
+        return None
+    kind = "sampled" if sampled else "rk4"
+    return st[kind], st[f"suggested_{kind}"]
+
+
+def _warn_step(dt: float, sampled: bool) -> None:
+    """One warning line when dt exceeds the safe step of the spec's closed loop."""
+    safe = _safe_step(sampled)
+    if safe is not None and dt > safe[0]:
+        what = "sampled-controller" if sampled else "RK4"
+        warnings.warn(f"{_NAME}: dt = {dt:g} s exceeds the safe {what} step {safe[0]:g} s "
+                      f"(fastest closed-loop rate {metadata['step_size']['fastest_rate']:g} "
+                      "1/s with the spec's gains; see nhcodegen verify): V may rise or the "
+                      f"loop diverge; use dt <= {safe[1]:g}", stacklevel=3)
+
+
+def _divergence(t: float, x: np.ndarray, dt: float, sampled: bool) -> str:
+    """The SimulationError text: time, every state by name, dt and the suggested dt."""
+    state = ", ".join(f"{nm}={val:.4g}" for nm, val in zip(metadata["state_names"], x, strict=True))
+    safe = _safe_step(sampled)
+    if safe is None:
+        advice = f"suggested dt = {dt / 10:.3g} (no safe step estimated)"
+    elif dt > safe[0]:
+        advice = f"suggested dt = {safe[1]:g} (the safe step is {safe[0]:g} s)"
+    else:
+        advice = (f"suggested dt = {dt / 10:.3g}: dt is within the safe step {safe[0]:g} s "
+                  "of the spec's gains, so check p, theta and the initial state too")
+    return (f"{_NAME}: the closed loop diverged at t = {t:.4g} s: state {state}; "
+            f"dt = {dt:g} s, {advice}")
+
+
+def _initial_q(q0: Any, Z0: Any, pv: np.ndarray) -> np.ndarray:
+    """q(0): ``q0``, else the q of ``Z0``, else the spec's simulation case."""
+    sim = metadata["simulation"]
+    if q0 is None:
+        if Z0 is None and sim["Z0"] is not None:
+            Z0 = sim["Z0"]
+        q0 = q_from_Z(Z0, p=pv) if Z0 is not None else sim["q0"]
+    return _vec(q0, N_Q, "q0")
+
+
+def _trajectories(t: np.ndarray, X: np.ndarray, Y: np.ndarray) -> dict[str, np.ndarray]:
+    """t and the columns of X and Y by block name (a scalar output such as V 1-D)."""
+    out = {"t": t}
+    out.update({nm: X[:, sl] for nm, sl in X_BLOCKS.items()})
+    out.update({nm: Y[:, sl.start] if nm in _SCALARS else Y[:, sl]
+                for nm, sl in Y_BLOCKS.items()})
+    return out
+
+
+def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, theta: Any = None,
+             disturbance: Any = "paper", seed: int | None = None, p: Any = None,
+             sampled: bool = False, theta_hat0: Any = None, Z0: Any = None,
+             max_bytes: Any = None) -> SimResult:
+    """Closed loop with fixed-step RK4, in compiled chunks (metadata['chunk'] steps).
+
+    τ_d3 = ``disturbance``: ``"paper"`` (uniform in [-a, a] per component, held, seeded),
+    None, an (N, m) array of per-step values, or a callable of t. ``sampled=True`` holds τ
+    over each step like a digital controller. Defaults come from the spec's simulation case.
+    The run takes N = round(T / dt) steps: dt > T is refused, and a T that is not a
+    multiple of dt is rounded to N·dt with a warning naming the T simulated. A run whose
+    arrays would exceed ``max_bytes`` (default ``MAX_BYTES``, 2 GiB) is refused before
+    anything is allocated.
+    """
+    sim = metadata["simulation"]
+    try:
+        T = float(sim["T"] if T is None else T)
+        dt = float(sim["dt"] if dt is None else dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"{_NAME}: T and dt must be numbers, got T={T!r}, dt={dt!r}") from None
+    seed = int(sim["seed"] if seed is None else seed)
+    N = _steps(T, dt, MAX_BYTES if max_bytes is None else max_bytes)
+    if abs(N * dt - T) > 1e-9 * T:
+        warnings.warn(f"{_NAME}: T = {T:g} is not a multiple of dt = {dt:g}: simulating "
+                      f"T = {N * dt:.12g} ({N} steps)", stacklevel=2)
+    pv = params(p)
+    _warn_step(dt, sampled)
+    q0 = _initial_q(q0, Z0, pv)
+    v0 = np.zeros(N_V) if v0 is None else _vec(v0, N_V, "v0")
+    th = THETA_TRUE if theta is None else _vec(theta, N_PHYS, "theta")
+    th0 = None if theta_hat0 is None else _vec(theta_hat0, N_THETA, "theta_hat0")
+    K = metadata["chunk"]
+    W = disturbance_signal(N, dt, seed, disturbance)
+    padded = -(-N // K) * K
+    Wp = np.zeros((padded, _N_W))
+    Wp[:N] = W
+    X = np.empty((padded + 1, NX))
+    Y = np.empty((padded + 1, NY))
+    X[0] = initial_state(q0, v0, theta_hat=th0)
+    tk = np.arange(padded + 1) * dt
+    key = "sim_chunk_sampled" if sampled else "sim_chunk"
+    run = Bound(functions[key], key, theta=np.array(th, dtype=float), p=pv.copy(),
+                h=np.array([dt]))
+
+    # the buffers point straight into the trajectory arrays, chunk by chunk: no copies
+    # (CasADi's column-major nx x K is numpy's row-major K x nx, and the rows are contiguous)
+    def chunk(c: int) -> dict[str, np.ndarray]:
+        sl = slice(c * K, (c + 1) * K)
+        return {"x": X[c * K], "t": tk[sl], "w": Wp[sl], "x_next": X[c * K + 1:(c + 1) * K + 1],
+                "y": Y[sl]}
+
+    for c, valid, bad in run_chunks(run, N, chunk):
+        if bad:
+            i = int(np.argmax(blown_up(X[c * K + 1:c * K + 1 + valid, None])))
+            raise SimulationError(_divergence(tk[c * K + i + 1], X[c * K + i + 1], dt, sampled))
+    X = X[:N + 1]
+    Y = Y[:N + 1]
+    Y[N] = _outputs(functions["sim_step"], x=X[N], t=tk[N], w=np.zeros(_N_W), theta=th, p=pv,
+                    h=0.0)["y"].reshape(-1)
+    return SimResult(**_trajectories(tk[:N + 1], X, Y), disturbance=W, theta=th, p=pv,
+                     sampled=bool(sampled))
+
+
+__all__ = ["functions", "metadata", "compiled", "Controller", "simulate", "params", "q_from_Z",
+           "disturbance_signal", "SimResult", "SimulationError"]
