@@ -336,12 +336,15 @@ def section_closed_loop(pkg, pkg_dir: Path, quick: bool) -> dict:
     assert np.allclose(pkg.THETA_HAT0, THETA_HAT0) and np.allclose(pkg.THETA_TRUE, THETA_TRUE)
     chk = check_handwritten(pkg, g)
     q0 = pkg.q_from_Z(Z0, p=p)
-    x0 = np.concatenate([q0, np.zeros(2), THETA_HAT0, np.zeros(2)])
+    blocks = [b["name"] for b in pkg.metadata["state_layout"]["x"]]  # the catalogue's x
+    start = {"q": q0, "v": np.zeros(2), "theta_hat": np.asarray(THETA_HAT0, dtype=float)}
+    x0 = np.concatenate([start.get(b["name"], b.get("initial"))
+                         for b in pkg.metadata["state_layout"]["x"]])
     N = int(round(T / DT))
     i_cmp = int(round(T_cmp / DT))
 
     def state(res, i):
-        return np.concatenate([res["q"][i], res["v"][i], res["theta_hat"][i], res["e_w"][i]])
+        return np.concatenate([res[b][i] for b in blocks])
 
     def run_a():
         return pkg.simulate(q0=q0, v0=np.zeros(2), T=T, dt=DT, theta=THETA_TRUE,

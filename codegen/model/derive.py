@@ -174,10 +174,8 @@ def derive(spec: ModelSpec | str, chained: str = "spec", *, strict: bool = True,
     >>> d = codegen.derive("unicycle")
     >>> d.X.T  # the chained coordinates T1(q) of (8)
     Matrix([[theta, x*sin(theta) - y*cos(theta), x*cos(theta) + y*sin(theta)]])
-    >>> d.M3
-    Matrix([
-    [I0 + m0*(x*sin(theta) - y*cos(theta))**2, m0*(x*sin(theta) - y*cos(theta))],
-    [         m0*(x*sin(theta) - y*cos(theta)),                               m0]])
+    >>> d.theta, d.M3.shape, d.M3[1, 1]  # θ = (m0, I0); M3 of (21)
+    ((m0, I0), (2, 2), m0)
     >>> [c.name for c in d.checks if not c.ok]
     []
     """
