@@ -82,53 +82,53 @@ class Derivation:
 
     # convenient names of the paper
     @property
-    def q(self): return self.reduced.q
+    def q(self) -> tuple[sp.Symbol, ...]: return self.reduced.q
     @property
-    def v(self): return self.reduced.v
+    def v(self) -> tuple[sp.Symbol, ...]: return self.reduced.v
     @property
-    def u(self): return self.chained_form.u
+    def u(self) -> tuple[sp.Symbol, ...]: return self.chained_form.u
     @property
-    def S(self): return self.reduced.S
+    def S(self) -> sp.Matrix: return self.reduced.S
     @property
-    def M1(self): return self.reduced.M1
+    def M1(self) -> sp.Matrix: return self.reduced.M1
     @property
-    def C1(self): return self.reduced.C1
+    def C1(self) -> sp.Matrix: return self.reduced.C1
     @property
-    def G1(self): return self.reduced.G1
+    def G1(self) -> sp.Matrix: return self.reduced.G1
     @property
-    def B1(self): return self.reduced.B1
+    def B1(self) -> sp.Matrix: return self.reduced.B1
     @property
-    def X(self): return self.chained_form.X
+    def X(self) -> sp.Matrix: return self.chained_form.X
     @property
-    def T2(self): return self.chained_form.T2
+    def T2(self) -> sp.Matrix: return self.chained_form.T2
     @property
-    def chains(self): return [list(c) for c in self.chained_form.chains]
+    def chains(self) -> list[list[int]]: return [list(c) for c in self.chained_form.chains]
     @property
-    def domain(self): return self.chained_form.domain
+    def domain(self) -> tuple[sp.Expr, ...]: return self.chained_form.domain
     @property
-    def M2(self): return self.transformed.M2
+    def M2(self) -> sp.Matrix: return self.transformed.M2
     @property
-    def C2(self): return self.transformed.C2
+    def C2(self) -> sp.Matrix: return self.transformed.C2
     @property
-    def M3(self): return self.skew.M3
+    def M3(self) -> sp.Matrix: return self.skew.M3
     @property
-    def C3(self): return self.skew.C3
+    def C3(self) -> sp.Matrix: return self.skew.C3
     @property
-    def G3(self): return self.skew.G3
+    def G3(self) -> sp.Matrix: return self.skew.G3
     @property
-    def B3(self): return self.skew.B3
+    def B3(self) -> sp.Matrix: return self.skew.B3
     @property
-    def N(self): return self.skew.N
+    def N(self) -> sp.Matrix: return self.skew.N
     @property
-    def Phi(self): return self.regressor.Phi
+    def Phi(self) -> sp.Matrix: return self.regressor.Phi
     @property
-    def Y0(self): return self.regressor.Y0
+    def Y0(self) -> sp.Matrix: return self.regressor.Y0
     @property
-    def xi(self): return self.regressor.xi
+    def xi(self) -> tuple[sp.Symbol, ...]: return self.regressor.xi
     @property
-    def xidot(self): return self.regressor.xidot
+    def xidot(self) -> tuple[sp.Symbol, ...]: return self.regressor.xidot
     @property
-    def theta(self): return self.regressor.theta
+    def theta(self) -> tuple[sp.Symbol, ...]: return self.regressor.theta
     @property
     def base(self) -> tuple[BaseParam, ...]: return self.regressor.base
 

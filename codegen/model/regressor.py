@@ -17,6 +17,7 @@ import sympy as sp
 from codegen.errors import PropertyError, SpecError
 from codegen.model.reduction import Check
 from codegen.model.skew import SkewForm
+from codegen.spec.reader import ModelSpec
 from codegen.symbolic.core import (
     free_symbols_sorted,
     poly_coeffs,
@@ -134,7 +135,7 @@ def regressor(sk: SkewForm) -> Regressor:
                      base=tuple(base), checks=tuple(checks))
 
 
-def gamma_matrix(spec, base: tuple[BaseParam, ...]) -> tuple[tuple[float, ...], ...]:
+def gamma_matrix(spec: ModelSpec, base: tuple[BaseParam, ...]) -> tuple[tuple[float, ...], ...]:
     """The spec's Γ of (33), one row per base parameter (a number means times I).
 
     Checked here, where the base parameters are first known, so that ``verify`` refuses
@@ -152,7 +153,7 @@ def gamma_matrix(spec, base: tuple[BaseParam, ...]) -> tuple[tuple[float, ...], 
     return Gam
 
 
-def base_value(b: BaseParam, spec, attr: str = "true") -> float:
+def base_value(b: BaseParam, spec: ModelSpec, attr: str = "true") -> float:
     """A base parameter's value from the physical ``true`` or ``estimate`` values and the
     known constants' values (its definition may hold both: Iw/R**2 + m0)."""
     vals = {p.symbol: getattr(p, attr) for p in spec.unknown}
@@ -160,7 +161,7 @@ def base_value(b: BaseParam, spec, attr: str = "true") -> float:
     return float(b.definition.xreplace(vals))
 
 
-def must_be_positive(b: BaseParam, spec) -> bool:
+def must_be_positive(b: BaseParam, spec: ModelSpec) -> bool:
     """Whether θ_b > 0 for every physical value of the unknowns (declared positive): a mass,
     an inertia, Ic + m d**2 — but not m1 - I1/d1**2. An estimate below zero then has left
     the physical region."""

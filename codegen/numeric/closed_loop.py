@@ -25,8 +25,10 @@ def rk4(f: Field, t: ca.SX, x: ca.SX, h: ca.SX, k1: ca.SX) -> ca.SX:
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str, controller, plant,
-                      function) -> tuple[ca.Function, ca.Function]:
+def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
+                      controller: Callable[..., dict[str, ca.SX]],
+                      plant: Callable[..., tuple[ca.SX, ca.SX]],
+                      function: Callable[..., ca.Function]) -> tuple[ca.Function, ca.Function]:
     """``sim_step`` (τ continuous in the RK4 stages) and ``sim_step_sampled`` (τ held over
     the step like a digital controller, the controller states advanced by Euler)."""
     d = des.derivation
