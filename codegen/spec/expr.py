@@ -211,6 +211,35 @@ def parse_matrix(
     [sin(theta), 0],
     [         0, 1]])
     """
+    table, flat = _rows(rows, source, key)
+    nrows, ncols = len(table), len(table[0])
+    if nrows * ncols > MAX_MATRIX_ENTRIES:
+        raise ExpressionError(
+            source,
+            key,
+            f"matrix is too large ({nrows}x{ncols}, at most {MAX_MATRIX_ENTRIES} entries)",
+        )
+    if shape is not None:
+        want_r, want_c = shape
+        if (want_r is not None and want_r != nrows) or (want_c is not None and want_c != ncols):
+            want = f"{'?' if want_r is None else want_r}x{'?' if want_c is None else want_c}"
+            raise ExpressionError(source, key, f"expected a {want} matrix, got {nrows}x{ncols}")
+    out = []
+    for i, row in enumerate(table):
+        out_row = []
+        for j, entry in enumerate(row):
+            entry_key = f"{key}[{i}]" if flat else f"{key}[{i}][{j}]"
+            out_row.append(parse_expr(entry, names, source=source, key=entry_key))  # type: ignore[arg-type]
+        out.append(out_row)
+    return sp.Matrix(out)
+
+
+# --------------------------------------------------------------------------------------
+# helpers
+
+
+def _rows(rows: object, source: str, key: str) -> tuple[list[list[object]], bool]:
+    """The entries of a matrix as a rectangular table, and whether it was a flat list."""
     if not isinstance(rows, list | tuple):
         raise ExpressionError(source, key, f"expected a list of rows, got {_kind(rows)}")
     if not rows:
@@ -236,30 +265,7 @@ def parse_matrix(
                     key,
                     f"ragged rows: row 0 has {widths[0]} entries but row {i} has {w}",
                 )
-    nrows, ncols = len(table), len(table[0])
-    if nrows * ncols > MAX_MATRIX_ENTRIES:
-        raise ExpressionError(
-            source,
-            key,
-            f"matrix is too large ({nrows}x{ncols}, at most {MAX_MATRIX_ENTRIES} entries)",
-        )
-    if shape is not None:
-        want_r, want_c = shape
-        if (want_r is not None and want_r != nrows) or (want_c is not None and want_c != ncols):
-            want = f"{'?' if want_r is None else want_r}x{'?' if want_c is None else want_c}"
-            raise ExpressionError(source, key, f"expected a {want} matrix, got {nrows}x{ncols}")
-    out = []
-    for i, row in enumerate(table):
-        out_row = []
-        for j, entry in enumerate(row):
-            entry_key = f"{key}[{i}]" if flat else f"{key}[{i}][{j}]"
-            out_row.append(parse_expr(entry, names, source=source, key=entry_key))  # type: ignore[arg-type]
-        out.append(out_row)
-    return sp.Matrix(out)
-
-
-# --------------------------------------------------------------------------------------
-# helpers
+    return table, flat
 
 
 def _kind(value: object) -> str:
