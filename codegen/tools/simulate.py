@@ -57,7 +57,7 @@ def import_package(path: str | Path, expected_sha256: str | None = None) -> Modu
     A package imported before from the same path is returned again only while its
     ``metadata.json`` on disk is byte for byte the one it was imported with; after a
     regeneration it is imported anew (the package itself makes sure that it runs the new
-    library, see its ``_load_functions``). With ``expected_sha256``, a package whose
+    library, see ``_load_functions`` in its ``_runtime.py``). With ``expected_sha256``, a package whose
     metadata names another spec sha256 is refused.
     """
     path = Path(path).resolve()
