@@ -12,8 +12,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import codegen  # noqa: E402
-from codegen.model.geometry import find_chained_hints  # noqa: E402
 from codegen.model.reduction import reduce_dynamics  # noqa: E402
+from codegen.model.search import find_chained_hints  # noqa: E402
 
 
 def main() -> None:

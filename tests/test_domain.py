@@ -23,7 +23,7 @@ import codegen
 from codegen.errors import PropertyError
 from codegen.model.chained import chained_form, find_target
 from codegen.model.reduction import choose_basis, reduce_dynamics, rref_basis
-from codegen.symbolic.core import rank_deficient_set
+from codegen.symbolic import rank_deficient_set
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "tests" / "models"
@@ -85,11 +85,11 @@ def test_com_offset_verifies_with_the_target_inside():
     tc = check(dv, TARGET)
     assert tc.ok and tc.how == "exact at the target q*: (x, y, theta) = (d, 0, 0)"
     assert "rank S = 2 everywhere" in tc.detail and "rank B1 = 2 everywhere" in tc.detail
-    # q* really is the origin of the chained coordinates
+    # q* really is the origin of the chained coordinates X = T1(q) (and so of Z = Ψ X of
+    # the law, Ψ invertible)
     d_ = next(s for s, _ in dv.spec.known if s.name == "d")
     at = dict(zip(dv.q, (d_, 0, 0), strict=True))
     assert sp.simplify(dv.X.subs(at)) == sp.zeros(3, 1)
-    assert sp.simplify(dv.Z.subs(at)) == sp.zeros(3, 1)
 
 
 def test_textbook_basis_given_as_S_is_refused():

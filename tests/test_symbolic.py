@@ -8,7 +8,7 @@ import random
 from sympy.core import random as sympy_random
 
 import codegen
-from codegen.symbolic.core import SYMPY_SEED, fixed_sympy_random
+from codegen.symbolic import SYMPY_SEED, fixed_sympy_random
 
 
 def test_fixed_sympy_random_seeds_and_restores():
@@ -61,3 +61,43 @@ def test_generated_bytes_do_not_depend_on_the_hash_seed(tmp_path):
         trees.append({p.relative_to(pkg): p.read_bytes() for p in sorted(pkg.rglob("*"))
                       if p.is_file()})
     assert trees[0] and all(t == trees[0] for t in trees[1:])
+
+
+def test_old_import_paths_re_export_the_same_objects():
+    """codegen.symbolic.core and codegen.model.geometry are re-exports of the modules the
+    code moved to (other stages import from them)."""
+    import codegen.symbolic as sym
+    import codegen.symbolic.core as core
+    from codegen.model import distributions, geometry, search, search_types
+
+    for name in core.__all__:
+        if hasattr(sym, name):
+            assert getattr(core, name) is getattr(sym, name), name
+    assert geometry.find_chained_hints is search.find_chained_hints
+    assert geometry.accessibility is distributions.accessibility
+    assert geometry.Normalisation is search_types.Normalisation
+    assert geometry.lie_derivative is sym.lie_derivative
+
+
+def test_the_two_tan_half_angle_engines_agree_on_zero():
+    """trig_normal (the pipeline's normal form) and TanHalfField (the search's field) are
+    two implementations of t = tan(a/2) (codegen.symbolic.tan_half says why): an
+    expression is identically zero for one iff for the other."""
+    import sympy as sp
+
+    from codegen.symbolic import TanHalfField, trig_normal
+
+    x, th, ph = sp.symbols("x theta phi", real=True)
+    L = sp.Symbol("L", positive=True)
+    K = TanHalfField((x, th, ph), (th, ph), (L,))
+    cases = [
+        (sp.sin(th) ** 2 + sp.cos(th) ** 2 - 1, True),
+        (sp.tan(th) * sp.cos(th) - sp.sin(th), True),
+        (sp.sin(th + ph) - sp.sin(th) * sp.cos(ph) - sp.cos(th) * sp.sin(ph), True),
+        (L * sp.cos(2 * th) - L * (1 - 2 * sp.sin(th) ** 2), True),
+        (x * sp.sin(th) - x * sp.tan(th), False),
+        (sp.sin(th - ph) - sp.sin(th) + sp.sin(ph), False),
+    ]
+    for e, zero in cases:
+        assert (trig_normal(e) == 0) is zero, e
+        assert (K.el(e) == 0) is zero, e

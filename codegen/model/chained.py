@@ -18,12 +18,14 @@ import numpy as np
 import sympy as sp
 
 from codegen.errors import PropertyError, SpecError
-from codegen.model.geometry import Normalisation, accessibility
+from codegen.model.distributions import accessibility
 from codegen.model.reduction import Check, Reduced
-from codegen.symbolic.core import (
+from codegen.model.search_types import Normalisation
+from codegen.symbolic import (
     RankSet,
     exact_normal,
     expand_multiples,
+    lie_derivative,
     node_count,
     simp,
     simp_matrix,
@@ -197,11 +199,6 @@ def full_domain(domain: list[sp.Expr], *sets: RankSet) -> list[sp.Expr]:
                      if not any(simp(e - g) == 0 or simp(e + g) == 0 for g in domain)]
 
 
-def lie(h: sp.Expr, f: sp.Matrix, q: tuple[sp.Symbol, ...]) -> sp.Expr:
-    """L_f h = (∂h/∂q) f."""
-    return sum((sp.diff(h, qi) * f[i] for i, qi in enumerate(q)), sp.Integer(0))
-
-
 def chained_field(X: sp.Matrix, u: tuple[sp.Symbol, ...],
                   chains: tuple[tuple[int, ...], ...]) -> sp.Matrix:
     """Right-hand side of (8): ẋ1 = u1, ẋ_{j,i} = u1 x_{j,i+1}, ẋ_{j,nj} = u_{j+1}."""
@@ -219,7 +216,7 @@ def generator_of(red: Reduced, h1: sp.Expr) -> tuple[int, sp.Expr]:
     L_{s_g} h1 ≢ 0 (a constant preferred), and that Lie derivative, the scale of
     f1 = s_g / (dh1·s_g) (NOTES item 6)."""
     q, S = red.q, red.S
-    a = [simp(lie(h1, S[:, k], q)) for k in range(S.cols)]
+    a = [simp(lie_derivative(h1, S[:, k], q)) for k in range(S.cols)]
     order = sorted(range(S.cols), key=lambda k: (a[k] == 0, not a[k].is_number, k))
     g = order[0]
     if a[g] == 0:
@@ -242,7 +239,7 @@ def construct_from_h(red: Reduced, h1: sp.Expr, h2: sp.Expr) -> tuple[sp.Matrix,
     f1 = S[:, g] / a[g]
     chain = [simp(h2)]
     for _ in range(n - 2):
-        chain.append(simp(lie(chain[-1], f1, q)))
+        chain.append(simp(lie_derivative(chain[-1], f1, q)))
     X = sp.Matrix([simp(h1)] + chain)
     scaled = "" if a[g] == 1 else f", rescaled by 1/({a[g]})"
     method = f"construction (10) from h1, h2; generator s1 = column {g + 1} of S{scaled}"
@@ -250,70 +247,38 @@ def construct_from_h(red: Reduced, h1: sp.Expr, h2: sp.Expr) -> tuple[sp.Matrix,
     return X, method, domain
 
 
+@dataclass(frozen=True)
+class _Transform:
+    """X = T1(q) and where it came from, before T2 is derived (see :func:`chained_form`)."""
+
+    X: sp.Matrix
+    chains: tuple[tuple[int, ...], ...]
+    method: str
+    domain: list[sp.Expr]
+    h1: sp.Expr | None = None
+    h2: sp.Expr | None = None
+    T2_given: sp.Matrix | None = None
+    normalisation: Normalisation | None = None
+
+
 def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     """Chained form of the kinematics, from the spec's data or the automatic search."""
-    spec = red.spec
-    src = spec.source
+    src = red.spec.source
     q, S = red.q, red.S
-    n, m = len(q), S.cols
-    ch = spec.chained
-    h1 = h2 = None
-    domain: list[sp.Expr] = []
-    T2_given = None
+    m = S.cols
     if mode not in ("spec", "auto"):
         raise SpecError(src, "chained", f"unknown mode {mode!r} (spec, auto)")
     checks: list[Check] = [controllability_check(red)]
-    normalisation = None
-    if mode == "auto" or ch.kind == "none":
-        if m != 2:
-            raise SpecError(src, "chained", f"the automatic search is for two inputs (m = {m});"
-                            " give T1 and chains in the [chained] table")
-        from codegen.model.geometry import find_chained_hints
-
-        hints = find_chained_hints(q, S, spec.angles, model=src)
-        h1, h2 = hints.h1, hints.h2
-        normalisation = hints.normalisation
-        X, method, domain = construct_from_h(red, h1, h2)
-        method = f"automatic search ({hints.method}); {method}"
-        domain += list(hints.domain)
-        chains = (tuple(range(1, n)),)
-    elif ch.kind == "h":
-        h1, h2 = ch.h1, ch.h2
-        X, method, domain = construct_from_h(red, h1, h2)
-        chains = (tuple(range(1, n)),)
-    else:
-        X = simp_matrix(ch.T1)
-        assert ch.chains is not None
-        chains = ch.chains
-        method = "given T1" + (" and T2" if ch.T2 is not None else "; T2 from T1")
-        T2_given = ch.T2
-    for j, c in enumerate(chains):
+    tf = _transform(red, mode)
+    for j, c in enumerate(tf.chains):
         if len(c) < 1:
             raise SpecError(src, "chained.chains", f"chain {j + 1} is empty")
-
     u = tuple(sp.Symbol(f"u{i + 1}", real=True) for i in range(m))
-    # u = A v: u1 = ẋ1, u_{j+1} = ẋ_{j,nj}
-    rows = [X[0]] + [X[c[-1]] for c in chains]
-    A = sp.Matrix([[simp(lie(r, S[:, k], q)) for k in range(m)] for r in rows])
-    detA = simp(A.det(method="berkowitz"))  # division-free: bareiss cancels every step
-    if detA == 0:
-        raise PropertyError(src, "chained form",
-                            f"the feedback u = A(q) v is singular: A = {sp.sstr(A)}",
-                            key="chained")
-    # adjugate / det: A.inv() row-reduces with zero tests on every pivot (minutes for the
-    # trailer); detA is already simplified and non-zero
-    T2 = simp_matrix(A.adjugate() / detA)
-    if T2_given is not None:
-        res = zero_test(T2_given * A - sp.eye(m))
-        if not res.ok:
-            raise PropertyError(src, "chained form",
-                                f"the given T2 is not the feedback of T1: T2 A - I has "
-                                f"{res.offending}, where A = {sp.sstr(A)} (u = A v)",
-                                key="chained.T2")
-        T2 = simp_matrix(T2_given)
-        checks.append(Check("T2 consistent with T1", True, res.how))
+    A, T2, detA = _feedback(red, tf, checks)
+    domain = list(tf.domain)
     if not detA.is_number:
         domain.append(detA)
+    X = tf.X
     jac = X.jacobian(q)
     detJ = simp(jac.det(method="berkowitz"))
     if detJ == 0:
@@ -324,8 +289,7 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     domain = _unique_factors(domain)
 
     Xdot = jac * S * T2 * sp.Matrix(u)
-    F = chained_field(X, u, chains)
-    res = zero_test(Xdot - F, domain=domain)
+    res = zero_test(Xdot - chained_field(X, u, tf.chains), domain=domain)
     if not res.ok:
         raise PropertyError(src, "chained form exact",
                             f"dX/dt - F_chained has {res.offending}", key="chained")
@@ -335,9 +299,66 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     check, target = target_check(red, X, domain)
     checks.append(check)
     domain = full_domain(domain, red.S_rank, red.B1_rank)
-    return ChainedForm(reduced=red, X=X, T2=T2, T2inv=A, u=u, chains=tuple(chains),
-                       domain=tuple(domain), method=method, h1=h1, h2=h2,
-                       checks=tuple(checks), target=target, normalisation=normalisation)
+    return ChainedForm(reduced=red, X=X, T2=T2, T2inv=A, u=u, chains=tuple(tf.chains),
+                       domain=tuple(domain), method=tf.method, h1=tf.h1, h2=tf.h2,
+                       checks=tuple(checks), target=target, normalisation=tf.normalisation)
+
+
+def _transform(red: Reduced, mode: str) -> _Transform:
+    """T1 from the automatic search (``mode == "auto"`` or no [chained] data), from the
+    spec's h1, h2 (construction (10)), or the spec's T1 (and T2) as given."""
+    spec = red.spec
+    src = spec.source
+    q, S = red.q, red.S
+    n, m = len(q), S.cols
+    ch = spec.chained
+    if mode == "auto" or ch.kind == "none":
+        if m != 2:
+            raise SpecError(src, "chained", f"the automatic search is for two inputs (m = {m});"
+                            " give T1 and chains in the [chained] table")
+        from codegen.model.search import find_chained_hints
+
+        hints = find_chained_hints(q, S, spec.angles, model=src)
+        X, method, domain = construct_from_h(red, hints.h1, hints.h2)
+        return _Transform(X, (tuple(range(1, n)),), f"automatic search ({hints.method}); "
+                          f"{method}", domain + list(hints.domain), hints.h1, hints.h2,
+                          normalisation=hints.normalisation)
+    if ch.kind == "h":
+        X, method, domain = construct_from_h(red, ch.h1, ch.h2)
+        return _Transform(X, (tuple(range(1, n)),), method, domain, ch.h1, ch.h2)
+    assert ch.chains is not None
+    return _Transform(simp_matrix(ch.T1), ch.chains,
+                      "given T1" + (" and T2" if ch.T2 is not None else "; T2 from T1"), [],
+                      T2_given=ch.T2)
+
+
+def _feedback(red: Reduced, tf: _Transform, checks: list[Check]
+              ) -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
+    """u = A(q) v (u1 = ẋ1, u_{j+1} = ẋ_{j,nj}) and T2 = A⁻¹, or the spec's T2 checked
+    against A (its check appended to ``checks``): (A, T2, det A)."""
+    src = red.spec.source
+    q, S = red.q, red.S
+    m = S.cols
+    rows = [tf.X[0]] + [tf.X[c[-1]] for c in tf.chains]
+    A = sp.Matrix([[simp(lie_derivative(r, S[:, k], q)) for k in range(m)] for r in rows])
+    detA = simp(A.det(method="berkowitz"))  # division-free: bareiss cancels every step
+    if detA == 0:
+        raise PropertyError(src, "chained form",
+                            f"the feedback u = A(q) v is singular: A = {sp.sstr(A)}",
+                            key="chained")
+    # adjugate / det: A.inv() row-reduces with zero tests on every pivot (minutes for the
+    # trailer); detA is already simplified and non-zero
+    T2 = simp_matrix(A.adjugate() / detA)
+    if tf.T2_given is not None:
+        res = zero_test(tf.T2_given * A - sp.eye(m))
+        if not res.ok:
+            raise PropertyError(src, "chained form",
+                                f"the given T2 is not the feedback of T1: T2 A - I has "
+                                f"{res.offending}, where A = {sp.sstr(A)} (u = A v)",
+                                key="chained.T2")
+        T2 = simp_matrix(tf.T2_given)
+        checks.append(Check("T2 consistent with T1", True, res.how))
+    return A, T2, detA
 
 
 def controllability_check(red: Reduced) -> Check:

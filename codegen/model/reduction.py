@@ -10,7 +10,7 @@ import sympy as sp
 
 from codegen.errors import PropertyError
 from codegen.spec.reader import ModelSpec
-from codegen.symbolic.core import (
+from codegen.symbolic import (
     RankSet,
     exact_normal,
     expand_multiples,
@@ -19,6 +19,8 @@ from codegen.symbolic.core import (
     sample_points,
     simp,
     simp_matrix,
+    sin_cos,
+    trig_symbols,
     zero_test,
 )
 
@@ -71,14 +73,6 @@ def christoffel_C(M: sp.Matrix, q: tuple[sp.Symbol, ...], qdot: tuple[sp.Symbol,
     return simp_matrix(C)
 
 
-def _sin_cos(e: sp.Expr) -> sp.Expr:
-    """Rewrite tan, cot, sec, csc as quotients of sin and cos (their denominators show)."""
-    return (sp.sympify(e).replace(sp.tan, lambda a: sp.sin(a) / sp.cos(a))
-            .replace(sp.cot, lambda a: sp.cos(a) / sp.sin(a))
-            .replace(sp.sec, lambda a: 1 / sp.cos(a))
-            .replace(sp.csc, lambda a: 1 / sp.sin(a)))
-
-
 def rref_basis(J: sp.Matrix) -> sp.Matrix:
     """sympy's null-space basis of J (pivots of the row echelon form), denominators
     cleared: the basis before :func:`choose_basis`, kept for a J with dependent rows.
@@ -88,7 +82,7 @@ def rref_basis(J: sp.Matrix) -> sp.Matrix:
     """
     cols = []
     for vec in J.nullspace(simplify=True):
-        vec = simp_matrix(vec).applyfunc(lambda e: sp.together(_sin_cos(e)))
+        vec = simp_matrix(vec).applyfunc(lambda e: sp.together(sin_cos(e)))
         den = sp.lcm([sp.fraction(e)[1] for e in vec])
         cols.append(simp_matrix((vec * den).applyfunc(sp.cancel)))
     return sp.Matrix.hstack(*cols)
@@ -147,35 +141,55 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
     n, k = J.cols, J.rows
     q = tuple(q) if q is not None else tuple(sp.Dummy(f"q{i + 1}") for i in range(n))
     Js = J.applyfunc(exact_normal)
-    in_trig = {s for a in Js.atoms(sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc)
-               for s in a.args[0].free_symbols}
+    in_trig = trig_symbols(Js)
     ang = [i for i, s in enumerate(q) if s in angles or s in in_trig]
-    pos = [i for i in range(n) if i not in ang]
     pivots = []
     for P in combinations(range(n), k):
         det = exact_normal(Js.extract(list(range(k)), list(P)).det(method="berkowitz"))
         if det != 0:
             pivots.append((P, det))
-    m = n - k
-    if not pivots or m < 1:  # dependent rows (or nothing free): sympy's echelon form
-        S = rref_basis(J)
-        return Basis(S, tuple("pivot" for _ in range(S.cols)), rank_deficient_set(S), 1)
+    if pivots and n - k >= 1:
+        cands = _candidates(Js, q, ang, pivots)
+        best = _best_combination(cands, n, n - k)
+        if best is not None:
+            return Basis(best[1], best[2], best[3], len(cands))
+    # dependent rows, nothing free, or no combination of full rank (which cannot happen for
+    # J of full row rank: the pivot columns qualify): sympy's echelon form
+    S = rref_basis(J)
+    return Basis(S, tuple("pivot" for _ in range(S.cols)), rank_deficient_set(S), 1)
 
-    cands: list[tuple[tuple[sp.Expr, ...], str]] = []
 
-    def add(vec: list[sp.Expr], meaning: str, lead: int | None) -> None:
-        out = _normalise(vec, lead, pos)
+class _Candidates:
+    """The candidate columns of :func:`choose_basis` in order of preference, each
+    normalised (:func:`_normalise`) and kept once (up to sign), with what it means."""
+
+    def __init__(self, q: tuple[sp.Symbol, ...], pos: list[int]):
+        self.q = q
+        self.pos = pos
+        self.items: list[tuple[tuple[sp.Expr, ...], str]] = []
+
+    def add(self, vec: list[sp.Expr], meaning: str, lead: int | None) -> None:
+        out = _normalise(vec, lead, self.pos)
         if out is None:
             return
         w, kind = out
         if kind == "point":
             meaning = "speed of a point"
         elif kind == "rate" and lead is not None:
-            meaning = f"rate of {q[lead]}"
+            meaning = f"rate of {self.q[lead]}"
         neg = tuple(-e for e in w)
-        if all(w != c and neg != c for c, _ in cands):
-            cands.append((w, meaning))
+        if all(w != c and neg != c for c, _ in self.items):
+            self.items.append((w, meaning))
 
+
+def _candidates(Js: sp.Matrix, q: tuple[sp.Symbol, ...], ang: list[int],
+                pivots: list[tuple[tuple[int, ...], sp.Expr]]
+                ) -> list[tuple[tuple[sp.Expr, ...], str]]:
+    """Speeds of points, rates of angles (then of the coordinates J does not involve),
+    pivot columns: see :func:`choose_basis`."""
+    k, n = Js.shape
+    pos = [i for i in range(n) if i not in ang]
+    cands = _Candidates(q, pos)
     # 1. speed of a point
     Jp = Js.extract(list(range(k)), pos)
     p_full = any(set(P) <= set(pos) for P, _ in pivots)  # Jp has full row rank k
@@ -185,7 +199,7 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
             vec = [sp.Integer(0)] * n
             for r, i in enumerate(pos):
                 vec[i] = sub.S[r, c]
-            add(vec, "speed of a point", None)
+            cands.add(vec, "speed of a point", None)
     # 2. rate of an angle (the angles J involves), then of the coordinates it does not
     free = [i for i in range(n) if all(Js[r, i] == 0 for r in range(k))]
     for a in ang:
@@ -198,15 +212,14 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
         vec[a] = sp.Integer(1)
         for r, i in enumerate(pos):
             vec[i] = w_pos[r]
-        add(vec, f"rate of {q[a]} (scaled)", a)
+        cands.add(vec, f"rate of {q[a]} (scaled)", a)
     for i in free:
         vec = [sp.Integer(0)] * n
         vec[i] = sp.Integer(1)
-        add(vec, f"rate of {q[i]}", i)
+        cands.add(vec, f"rate of {q[i]}", i)
     # 3. pivot columns
     for P, det in pivots:
-        JP = Js.extract(list(range(k)), list(P))
-        adj = JP.adjugate()
+        adj = Js.extract(list(range(k)), list(P)).adjugate()
         for f in range(n):
             if f in P:
                 continue
@@ -215,8 +228,13 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
             wP = -adj * Js[:, f]
             for r, i in enumerate(P):
                 vec[i] = wP[r]
-            add(vec, "pivot on " + ", ".join(str(q[i]) for i in P), f)
+            cands.add(vec, "pivot on " + ", ".join(str(q[i]) for i in P), f)
+    return cands.items
 
+
+def _best_combination(cands: list[tuple[tuple[sp.Expr, ...], str]], n: int, m: int
+                      ) -> tuple[tuple, sp.Matrix, tuple[str, ...], RankSet] | None:
+    """The best m candidates (see :func:`choose_basis`): (key, S, meanings, rank set)."""
     syms = sorted({s for c, _ in cands for e in c for s in e.free_symbols},
                   key=lambda s: s.name)
     pts = sample_points(syms or [sp.Symbol("_")], n=3, seed=11)
@@ -239,10 +257,7 @@ def choose_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
             best = (key, S, tuple(cands[c][1] for c in combo), rs)
         if key == (False, False, 0) or tried >= MAX_BASES:
             break
-    if best is None:  # cannot happen for J of full row rank: the pivot columns qualify
-        S = rref_basis(J)
-        return Basis(S, tuple("pivot" for _ in range(S.cols)), rank_deficient_set(S), 1)
-    return Basis(best[1], best[2], best[3], len(cands))
+    return best
 
 
 def _least_norm(Jp: sp.Matrix, b: sp.Matrix) -> sp.Matrix | None:
@@ -271,7 +286,7 @@ def _normalise(vec: list[sp.Expr], lead: int | None, point: list[int]
     part (a speed of a point), when that factor provably never vanishes. The lead entry,
     else the first non-zero entry, gets a positive sign.
     """
-    es = [sp.together(expand_multiples(_sin_cos(sp.sympify(e)))) for e in vec]
+    es = [sp.together(expand_multiples(sin_cos(sp.sympify(e)))) for e in vec]
     if all(e == 0 for e in es):
         return None
     nums, dens = zip(*(sp.fraction(e) for e in es), strict=True)

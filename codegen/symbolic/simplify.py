@@ -1,0 +1,92 @@
+"""Simplification: :func:`simp` (readable, for display and the stages' matrices),
+:func:`exact_normal` (canonical, never ``trigsimp``) and :func:`fixed_sympy_random`, which
+makes sympy's randomised factoring deterministic during a derivation."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import sympy as sp
+
+from codegen.symbolic.basic import TRIG, node_count, trig_symbols
+from codegen.symbolic.normal_form import BOTH_BASES_OPS, trig_normal
+
+#: Small inputs in a single angle (count_ops up to this) keep the original strategy
+#: (trigsimp, then :func:`_simp_small`), whose output is the most readable (and is what
+#: the paper's unicycle reproduces); everything else uses :func:`trig_normal`: trigsimp
+#: costs seconds per entry once two angles mix (car, trailers), minutes for big ones.
+SMALL_OPS = 100
+#: simp keeps its input when the normal form is this many times bigger (sums of terms
+#: with many unrelated denominators; in the pipeline the ratio stays below 6).
+BLOWUP = 10
+
+#: seed of sympy's random generator during a derivation (see :func:`fixed_sympy_random`)
+SYMPY_SEED = 0
+
+
+@contextlib.contextmanager
+def fixed_sympy_random(seed: int = SYMPY_SEED) -> Iterator[None]:
+    """Within the block sympy's own random generator starts from ``seed``.
+
+    sympy's multivariate ``factor`` (Wang's algorithm, reached from ``trigsimp`` and
+    ``factor_list``) draws evaluation points from ``sympy.core.random.rng``, seeded at
+    random when sympy is imported: the same spec then took under a second in one run and
+    stalled for minutes in another. With a fixed seed its choices, and so its time, are
+    the same in every run. The caller's generator state is restored afterwards.
+    """
+    from sympy.core import random as sympy_random
+
+    state = sympy_random.rng.getstate()
+    sympy_random.rng.seed(seed)
+    try:
+        yield
+    finally:
+        sympy_random.rng.setstate(state)
+
+
+def simp(e: sp.Expr) -> sp.Expr:
+    """Simplify one scalar: cheap rewrites first, ``sp.simplify`` only for small terms.
+
+    Rational functions of sines and cosines go through the exact normal form of
+    :func:`trig_normal`: an expression that vanishes identically simplifies to 0.
+    """
+    e = sp.sympify(e)
+    if e.is_number or e.is_Symbol:
+        return e
+    if not e.has(*TRIG):
+        return _simp_small(sp.cancel(e))
+    normal = trig_normal(e)
+    if normal is not None and normal == 0:
+        return sp.Integer(0)
+    if normal is None or (len(trig_symbols([e])) <= 1 and sp.count_ops(e) <= SMALL_OPS):
+        return _simp_small(sp.trigsimp(sp.cancel(sp.expand(e))))
+    ne = node_count(e)
+    if ne < min(node_count(normal, BOTH_BASES_OPS), BOTH_BASES_OPS):
+        return e  # already smaller than its normal form (sin(2*x + 3*y))
+    if node_count(normal, BLOWUP * ne) > BLOWUP * ne:
+        return e  # a single fraction of many unrelated denominators: keep e's structure
+    return normal
+
+
+def _simp_small(out: sp.Expr) -> sp.Expr:
+    # sp.simplify is not used: its running time depends on the hash seed (one CI run
+    # spent minutes on a unicycle regressor column that another ran in under a second)
+    factored = sp.factor_terms(out)
+    return factored if sp.count_ops(factored) < sp.count_ops(out) else out
+
+
+def simp_matrix(A: sp.Matrix) -> sp.Matrix:
+    """Entry-wise :func:`simp`."""
+    return A.applyfunc(simp)
+
+
+def exact_normal(e: sp.Expr) -> sp.Expr:
+    """e in the exact normal form of :func:`trig_normal` (0 iff e vanishes identically),
+    else :func:`simp`'s form (trig functions nested in others). Unlike :func:`simp` it
+    never calls ``trigsimp``, whose ``factor`` calls are randomised (Wang's algorithm)."""
+    e = sp.sympify(e)
+    if e.is_number or e.is_Symbol:
+        return e
+    out = trig_normal(e)
+    return out if out is not None else simp(e)

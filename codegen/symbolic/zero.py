@@ -1,0 +1,95 @@
+"""Zero tests and random sample points.
+
+Every identity the pipeline relies on is established by :func:`zero_test`, which first
+tries exact simplification and only then falls back to evaluation at random points, and
+says which of the two it used (the verification report records it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from codegen.symbolic.basic import free_symbols_sorted
+from codegen.symbolic.simplify import simp
+
+#: random points of a numeric zero test
+N_POINTS = 24
+
+
+@dataclass(frozen=True)
+class ZeroResult:
+    """Outcome of a zero test: ``ok``, ``how`` it was established, offending entry if any."""
+
+    ok: bool
+    how: str
+    offending: str = ""
+
+
+def _sampler(symbols: Sequence[sp.Symbol], rng: np.random.Generator,
+             domain: Sequence[sp.Expr] = ()) -> Iterable[dict]:
+    dom_fs = [sp.lambdify(list(symbols), d, "numpy") for d in domain]
+    tries = 0
+    while tries < 200 * N_POINTS:
+        tries += 1
+        vals = {}
+        for s in symbols:
+            if s.is_positive:
+                vals[s] = float(rng.uniform(0.5, 2.0))
+            else:
+                vals[s] = float(rng.uniform(-1.2, 1.2))
+        args = [vals[s] for s in symbols]
+        if all(abs(complex(f(*args))) > 1e-3 for f in dom_fs):
+            yield vals
+
+
+def sample_points(symbols: Sequence[sp.Symbol], n: int = N_POINTS, seed: int = 0,
+                  domain: Sequence[sp.Expr] = ()) -> list[dict]:
+    """``n`` random points (dicts symbol -> float) where no domain expression vanishes."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for vals in _sampler(symbols, rng, domain):
+        out.append(vals)
+        if len(out) == n:
+            break
+    return out
+
+
+def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: int = 1,
+              simplify: bool = True) -> ZeroResult:
+    """Is every entry of ``A`` identically zero?
+
+    Exact simplification first; entries it cannot reduce are evaluated at
+    :data:`N_POINTS` random points inside the domain (relative tolerance 1e-9).
+    """
+    M = sp.Matrix([A]) if not isinstance(A, sp.MatrixBase) else A
+    left = []
+    for idx in range(len(M)):
+        e = M[idx]
+        if e == 0:
+            continue
+        if simplify:
+            e2 = simp(e)
+            if e2 == 0:
+                continue
+            e = e2
+        left.append((idx, e))
+    if not left:
+        return ZeroResult(True, "symbolic (simplification)")
+    syms = free_symbols_sorted(*(e for _, e in left), *domain)
+    pts = sample_points(syms, seed=seed, domain=domain)
+    for idx, e in left:
+        f = sp.lambdify(syms, e, "numpy")
+        scale_f = sp.lambdify(syms, sum(abs(a) for a in sp.Add.make_args(sp.expand(e))),
+                              "numpy")
+        for pt in pts:
+            args = [pt[s] for s in syms]
+            val = complex(f(*args))
+            scale = max(1.0, abs(complex(scale_f(*args))))
+            if not np.isfinite(val) or abs(val) > 1e-9 * scale:
+                i, j = divmod(idx, M.cols)
+                return ZeroResult(False, "numeric", f"entry [{i}, {j}] = {e}")
+    return ZeroResult(True, f"numeric at {len(pts)} random points")
