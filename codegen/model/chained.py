@@ -25,6 +25,7 @@ from codegen.symbolic import (
     RankSet,
     exact_normal,
     expand_multiples,
+    inverse,
     lie_derivative,
     node_count,
     simp,
@@ -346,9 +347,7 @@ def _feedback(red: Reduced, tf: _Transform, checks: list[Check]
         raise PropertyError(src, "chained form",
                             f"the feedback u = A(q) v is singular: A = {sp.sstr(A)}",
                             key="chained")
-    # adjugate / det: A.inv() row-reduces with zero tests on every pivot (minutes for the
-    # trailer); detA is already simplified and non-zero
-    T2 = simp_matrix(A.adjugate() / detA)
+    T2 = inverse(A, detA)  # detA is simplified and non-zero
     if tf.T2_given is not None:
         res = zero_test(tf.T2_given * A - sp.eye(m))
         if not res.ok:

@@ -4,7 +4,8 @@ rank sets, Lie derivatives, and the exact tan-half-angle algebra.
 Modules: :mod:`~codegen.symbolic.basic` (elementary rewrites and measures),
 :mod:`~codegen.symbolic.simplify` (simp, exact_normal, the fixed sympy seed),
 :mod:`~codegen.symbolic.zero` (zero tests, sample points), :mod:`~codegen.symbolic.rank`
-(exact rank-deficiency sets), :mod:`~codegen.symbolic.lie` (Lie derivatives and brackets),
+(exact rank-deficiency sets), :mod:`~codegen.symbolic.lie` (Lie derivatives and brackets), :mod:`~codegen.symbolic.linalg`
+(inverses by adjugate and determinant),
 :mod:`~codegen.symbolic.tan_half` (the two exact engines in t = tan(a/2): the normal form of
 :mod:`~codegen.symbolic.normal_form` / :mod:`~codegen.symbolic.frac`, and the field of the
 chained-form search). ``codegen.symbolic.core`` re-exports the public names too (the old
@@ -21,6 +22,7 @@ from codegen.symbolic.basic import (
     trig_symbols,
 )
 from codegen.symbolic.lie import ad, lie_bracket, lie_derivative
+from codegen.symbolic.linalg import inverse, right_inverse
 from codegen.symbolic.rank import (
     RankSet,
     maximal_minors,
@@ -51,6 +53,7 @@ __all__ = [
     "expand_multiples",
     "fixed_sympy_random",
     "free_symbols_sorted",
+    "inverse",
     "lie_bracket",
     "lie_derivative",
     "maximal_minors",
@@ -58,6 +61,7 @@ __all__ = [
     "nonvanishing",
     "poly_coeffs",
     "rank_deficient_set",
+    "right_inverse",
     "sample_points",
     "simp",
     "simp_matrix",

@@ -18,7 +18,7 @@ import sympy as sp
 from codegen.laws.paper.gains import Gains, heat_function, paper_gains, switch
 from codegen.laws.paper.zform import ZForm, z_form
 from codegen.model.derive import Derivation
-from codegen.symbolic.core import simp, simp_matrix
+from codegen.symbolic import right_inverse, simp
 
 
 @dataclass(frozen=True)
@@ -97,11 +97,7 @@ def control_law(d: Derivation) -> ControlLaw:
     s = e_u + Lam * ew
     sliding = sp.Matrix([g.sliding_scale * sliding_gain * switch(s[i], ct.switching, g.phi) for i in range(m)])
     B3 = d.B3
-    # adjugate / det: sympy's inv() tests every pivot for zero (minutes for the trailers)
-    BBt = B3 if B3.rows == B3.cols else B3 * B3.T
-    det = simp(BBt.det(method="berkowitz"))
-    inv = simp_matrix(BBt.adjugate() / det)
-    Bplus = inv if B3.rows == B3.cols else simp_matrix(B3.T * inv)
+    Bplus = right_inverse(B3)  # NOTES item 3: B3 B3⁺ = I
     phis = tuple(sp.Symbol(f"_phis{i + 1}", real=True) for i in range(p))
     raw = -g.adapt_scale * g.Gamma_inv * sp.Matrix(phis) if p else sp.zeros(0, 1)
     if ct.adaptation == "sigma":
