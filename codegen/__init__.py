@@ -32,6 +32,8 @@ __version__ = "0.1.0"
 
 # imported on first use: they pull in casadi, jinja2 and the backends
 _LAZY = {"generate": "codegen.pipeline", "GenerateConfig": "codegen.pipeline",
+         "DeriveOptions": "codegen.pipeline", "BuildOptions": "codegen.pipeline",
+         "RuntimeOptions": "codegen.pipeline",
          "verify": "codegen.verification", "simulate": "codegen.tools.run",
          "sweep": "codegen.tools.sweep"}
 
@@ -44,6 +46,6 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'codegen' has no attribute {name!r}")
 
 
-__all__ = ["CodegenError", "Derivation", "ExpressionError", "GenerateConfig", "ModelSpec",
-           "PropertyError", "SpecError", "__version__", "derive", "generate", "list_models",
+__all__ = ["BuildOptions", "CodegenError", "Derivation", "DeriveOptions", "ExpressionError",
+           "GenerateConfig", "ModelSpec", "PropertyError", "RuntimeOptions", "SpecError", "__version__", "derive", "generate", "list_models",
            "load_model", "simulate", "sweep", "verify"]

@@ -52,11 +52,12 @@ def _time_limit(args: argparse.Namespace):
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from codegen.pipeline import GenerateConfig, generate
+    from codegen.pipeline import BuildOptions, DeriveOptions, GenerateConfig, generate
 
     with _time_limit(args):
-        g = generate(args.spec, GenerateConfig(out=Path(args.out), chained=args.chained,
-                                               compile=not args.no_compile),
+        g = generate(args.spec, GenerateConfig(
+            out=Path(args.out), derive=DeriveOptions(chained=args.chained),
+            build=BuildOptions(compile=not args.no_compile)),
                      progress=_progress(args.quiet))
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in g.timings.items())
     print(f"wrote {g.path} ({'compiled' if g.compiled else 'not compiled'}; {stages})")

@@ -32,23 +32,32 @@ CHUNK = 1000
 
 
 @dataclass(frozen=True)
-class GenerateConfig:
-    """Options of :func:`generate` (the CLI maps its flags onto these)."""
+class DeriveOptions:
+    """Options of the symbolic stages: the chained form (the spec's transform, or
+    ``"auto"``: always search), the control law (a key of :data:`codegen.laws.LAWS`) and
+    the time both may take together (None: derive's default, 600 s)."""
 
-    out: Path = Path("generated")
     chained: str = "spec"
-    compile: bool = True
-    cc: str = "cc"
-    cflags: tuple[str, ...] = ("-O3", "-fPIC")
-    ldflags: tuple[str, ...] = ("-shared",)
-    chunk: int = CHUNK
-    #: seconds for derivation and control law together (None: derive's default, 600 s)
+    law: str = "paper"
     time_limit: float | None = None
 
-    @property
-    def build(self) -> BuildOptions:
-        return BuildOptions(compile=self.compile, cc=self.cc, cflags=self.cflags,
-                            ldflags=self.ldflags)
+
+@dataclass(frozen=True)
+class RuntimeOptions:
+    """Options baked into the package's runtime: steps per compiled closed-loop chunk."""
+
+    chunk: int = CHUNK
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Options of :func:`generate` by level: derivation, build (compiler and flags,
+    :class:`~codegen.build.BuildOptions`) and runtime; the CLI maps its flags onto these."""
+
+    out: Path = Path("generated")
+    derive: DeriveOptions = field(default_factory=DeriveOptions)
+    build: BuildOptions = field(default_factory=BuildOptions)
+    runtime: RuntimeOptions = field(default_factory=RuntimeOptions)
 
 
 @dataclass(frozen=True)
@@ -88,7 +97,7 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
              progress: Callable[[str], None] | None = None) -> Generated:
     """Spec → compiled package in ``cfg.out / NAME``, atomically (temp dir + rename, locked).
 
-    ``spec`` may also be a finished :class:`Derivation` (then ``cfg.chained`` is not used).
+    ``spec`` may also be a finished :class:`Derivation` (then ``cfg.derive.chained`` is not used).
     On any failure the existing package is left as it was and no partial directory stays.
 
     Examples
@@ -97,7 +106,8 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     >>> from pathlib import Path
     >>> import codegen
     >>> out = Path(tempfile.mkdtemp())
-    >>> g = codegen.generate("unicycle", codegen.GenerateConfig(out=out, compile=False))
+    >>> g = codegen.generate("unicycle", codegen.GenerateConfig(
+    ...     out=out, build=codegen.BuildOptions(compile=False)))
     >>> g.path == out / "unicycle", g.compiled
     (True, False)
     >>> sorted(p.name for p in g.path.glob("*.json"))
@@ -114,18 +124,19 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
         spec = load_model(spec)
     target = Path(cfg.out) / spec.name
     check_target(target)  # before the work; again under the lock
-    seconds = current_time_limit() if cfg.time_limit is None else cfg.time_limit
+    opts = cfg.derive
+    seconds = current_time_limit() if opts.time_limit is None else opts.time_limit
     t_end = time.monotonic() + seconds
     if d is None:
-        d = derive(spec, chained=cfg.chained, progress=say, time_limit=seconds)
+        d = derive(spec, chained=opts.chained, progress=say, time_limit=seconds)
     timings["derive"] = time.perf_counter() - t0
     say("control law (23)-(33)")
     t1 = time.perf_counter()
-    law, cm = law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3))
+    law, cm = law_stage(d, seconds, max(t_end - time.monotonic(), 1e-3), opts.law)
     timings["law"] = time.perf_counter() - t1
     say("C code")
     t2 = time.perf_counter()
-    files, fns = render(d, law, cm, cfg.chunk)
+    files, fns = render(d, law, cm, cfg.runtime.chunk)
     timings["codegen"] = time.perf_counter() - t2
     compiled: list[bool] = []
 
@@ -133,7 +144,7 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
         (tmp / "casadi").mkdir()
         for key, f in fns.items():
             f.save(str(tmp / "casadi" / f"{key}.casadi"))
-        if cfg.compile:
+        if cfg.build.compile:
             say("compiling")
             t3 = time.perf_counter()
             err = compile_library(cfg.build, [tmp / f for f in c_sources(spec.name, sorted(fns))],
@@ -149,14 +160,14 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     return Generated(path=target, compiled=any(compiled), timings=timings)
 
 
-def law_stage(d: Derivation, seconds: float, remaining: float
+def law_stage(d: Derivation, seconds: float, remaining: float, kind: str = "paper"
               ) -> tuple[LawDesign, CasadiModel]:
     """The law (23)-(33) and its CasADi functions, within what is left of the budget."""
     stage = "control law (23)-(33)"
     limit = None
     try:
         with hard_limit(remaining) as limit, fixed_sympy_random():
-            law = design_law(d)
+            law = design_law(d, kind)
             return law, build_casadi(law, d.spec.name)
     except OverBudget as exc:
         if exc.token is not limit:
@@ -166,5 +177,6 @@ def law_stage(d: Derivation, seconds: float, remaining: float
         raise ResourceError(d.spec.source, stage, exc, describe_size(d.skew)) from None
 
 
-__all__ = ["CHUNK", "GENERATED_BY", "GenerateConfig", "Generated", "generate", "law_stage",
+__all__ = ["CHUNK", "GENERATED_BY", "BuildOptions", "DeriveOptions", "GenerateConfig",
+           "RuntimeOptions", "Generated", "generate", "law_stage",
            "package_input", "render"]

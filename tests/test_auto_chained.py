@@ -7,7 +7,7 @@ from conftest import HEAVY_MODELS  # noqa: E402
 
 import cli
 import codegen
-from codegen.pipeline import GenerateConfig, generate
+from codegen.pipeline import DeriveOptions, GenerateConfig, generate
 from codegen.tools.simulate import import_package
 
 TWO_INPUT = [n for n in codegen.list_models() if codegen.load_model(n).m == 2
@@ -54,7 +54,7 @@ def test_car_domain_is_reported():
 
 @pytest.mark.parametrize("name", ["unicycle", "car"])
 def test_generate_and_simulate_on_the_automatic_transform(name, tmp_path):
-    g = generate(name, GenerateConfig(out=tmp_path, chained="auto"))
+    g = generate(name, GenerateConfig(out=tmp_path, derive=DeriveOptions(chained="auto")))
     pkg = import_package(g.path)
     assert "automatic" not in pkg.metadata["name"]
     r = pkg.simulate(T=2.0, disturbance=None)

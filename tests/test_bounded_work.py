@@ -35,7 +35,7 @@ from codegen.errors import (
     hard_limit,
 )
 from codegen.model.derive import DEFAULT_TIME_LIMIT, default_time_limit, derive
-from codegen.pipeline import GenerateConfig, generate
+from codegen.pipeline import BuildOptions, DeriveOptions, GenerateConfig, generate
 from codegen.tools.sweep import SweepResult, check_arguments, check_horizon, check_output, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,7 +104,7 @@ def test_derive_time_limit_argument_and_the_alarm_is_restored(slow):
 def test_default_time_limit_reaches_derivations_inside_other_calls(slow, tmp_path):
     """generate() (and ensure_package) call derive without a limit: the default applies."""
     with default_time_limit(1), pytest.raises(TimeLimitError) as info:
-        generate(str(slow), GenerateConfig(out=tmp_path, compile=False))
+        generate(str(slow), GenerateConfig(out=tmp_path, build=BuildOptions(compile=False)))
     assert info.value.seconds == 1 and info.value.stage == "reduce (7)"
     assert not (tmp_path / "slow").exists()
 
@@ -438,5 +438,5 @@ def test_generate_time_limit_covers_the_control_law_stage(tmp_path):
     d = derive(str(spec), strict=False)
     with pytest.raises(TimeLimitError, match=r"1 s time limit ran out in stage 'control law "
                        r"\(23\)-\(33\)' \(its input has"):
-        generate(d, GenerateConfig(out=tmp_path / "out", time_limit=1.0))
+        generate(d, GenerateConfig(out=tmp_path / "out", derive=DeriveOptions(time_limit=1.0)))
     assert not (tmp_path / "out" / "unicycle").exists()

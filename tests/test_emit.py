@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import codegen
-from codegen.pipeline import GENERATED_BY, GenerateConfig, generate
+from codegen.pipeline import GENERATED_BY, BuildOptions, GenerateConfig, generate
 from codegen.spec.reader import MODELS_DIR
 from codegen.tools.simulate import RESULT_KEYS, import_package
 
@@ -338,16 +338,17 @@ def test_imports_with_only_numpy_and_casadi_after_relocation(pkg, pkg_dir, tmp_p
 @pytest.mark.parametrize("how", ["no-compile", "bad-cc", "compile-error"])
 def test_fallback_to_serialized_functions(how, pkg, pkg_dir, derived, tmp_path):
     if how == "no-compile":
-        cfg = GenerateConfig(out=tmp_path, compile=False)
+        cfg = GenerateConfig(out=tmp_path, build=BuildOptions(compile=False))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             g = _generate_cached(derived, "unicycle", cfg)
     elif how == "bad-cc":
-        cfg = GenerateConfig(out=tmp_path, cc="definitely-not-a-compiler")
+        cfg = GenerateConfig(out=tmp_path, build=BuildOptions(cc="definitely-not-a-compiler"))
         with pytest.warns(UserWarning, match="definitely-not-a-compiler"):
             g = _generate_cached(derived, "unicycle", cfg)
     else:  # the compiler runs and fails on both sources
-        cfg = GenerateConfig(out=tmp_path, cflags=("-O3", "-fPIC", "--no-such-flag"))
+        cfg = GenerateConfig(out=tmp_path, build=BuildOptions(
+            cflags=("-O3", "-fPIC", "--no-such-flag")))
         with pytest.warns(UserWarning, match=r"unicycle_\w+\.c failed: .*no-such-flag"):
             g = _generate_cached(derived, "unicycle", cfg)
     assert g.compiled is False

@@ -16,7 +16,7 @@ import pytest
 import codegen
 from codegen import escape
 from codegen.errors import GenerationError, SpecError
-from codegen.pipeline import GenerateConfig, generate
+from codegen.pipeline import BuildOptions, GenerateConfig, generate
 from codegen.spec.names import name_problem
 from codegen.spec.reader import MODELS_DIR
 
@@ -129,7 +129,7 @@ def test_hostile_text_c_compiles_with_werror(hostile_package, tmp_path):
 def test_summary_with_backslash_imports(tmp_path):
     spec = tmp_path / "unicycle.toml"
     spec.write_text(with_summary("robot at C:\\Nav\\robot"))
-    pkg_dir = generate(str(spec), GenerateConfig(out=tmp_path / "out", compile=False)).path
+    pkg_dir = generate(str(spec), GenerateConfig(out=tmp_path / "out", build=BuildOptions(compile=False))).path
     res = subprocess.run([sys.executable, "-W", "error::SyntaxWarning", "-W", "error::DeprecationWarning", "-c",
                           "from codegen.tools.simulate import import_package; "
                           f"print(import_package({str(pkg_dir)!r}).metadata['summary'])"],
@@ -290,7 +290,7 @@ def test_symlinked_lock_file_does_not_truncate_its_target(tmp_path):
     out.mkdir()
     (out / ".unicycle.lock").symlink_to(victim)
     with pytest.raises(GenerationError, match="lock file"):
-        generate("unicycle", GenerateConfig(out=out, compile=False))
+        generate("unicycle", GenerateConfig(out=out, build=BuildOptions(compile=False)))
     assert victim.read_text() == "precious"
 
 
@@ -304,5 +304,5 @@ def test_generate_into_the_current_directory_twice(tmp_path):
 
 def test_empty_directory_at_the_target_is_replaced(tmp_path):
     (tmp_path / "unicycle").mkdir()
-    g = generate("unicycle", GenerateConfig(out=tmp_path, compile=False))
+    g = generate("unicycle", GenerateConfig(out=tmp_path, build=BuildOptions(compile=False)))
     assert (g.path / "metadata.json").is_file()
