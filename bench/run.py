@@ -578,10 +578,10 @@ def trailer_spec(k: int) -> str:
 def _worker_generate(spec: str, out: str) -> None:
     """Child process of section 3: generate once, cold, print timings as JSON."""
     t0 = time.perf_counter()
-    import codegen.pipeline as emit
+    import codegen.pipeline as pipeline
 
     t_import = time.perf_counter() - t0
-    real = emit.derive
+    real = pipeline.derive
     seen = {}
 
     def derive_and_keep(*a, **kw):
@@ -589,13 +589,13 @@ def _worker_generate(spec: str, out: str) -> None:
         seen["d"] = d
         return d
 
-    emit.derive = derive_and_keep
+    pipeline.derive = derive_and_keep
     t1 = time.perf_counter()
 
     def say(stage: str) -> None:  # lets the parent say where a timed-out run was
         print(f"@@STAGE@@{time.perf_counter() - t1:.3f} {stage}", flush=True)
 
-    g = emit.generate(spec, emit.GenerateConfig(out=Path(out)), progress=say)
+    g = pipeline.generate(spec, pipeline.GenerateConfig(out=Path(out)), progress=say)
     d = seen["d"]
     print("@@RESULT@@" + json.dumps({
         "timings": g.timings, "derive_stages": d.timings, "import_s": t_import,
@@ -786,7 +786,7 @@ def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
 
     rows = [row(f"{runs} x 30 s, threads (default)", r, r.seconds),
             row(f"{runs} x 30 s, ProcessPoolExecutor", rp, wall_p)]
-    text = table("4. Monte Carlo sweep, unicycle (codegen.sweep.sweep)",
+    text = table("4. Monte Carlo sweep, unicycle (codegen.sweep)",
                  ["runs (dt 1 ms, disturbed)", "workers", "wall s", "runs/s", "core-us/step",
                   "diverged"], rows,
                  r.summary() + f". Groups of {r.meta['batch']} runs go through "

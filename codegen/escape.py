@@ -3,7 +3,7 @@ r"""Escaping of untrusted spec text for each language of a generated file.
 A spec is untrusted input. Every piece of its text that reaches a generated file (the
 summary, the spec's file name, names in comments) goes through exactly one function of
 this module for the target language; templates apply them as Jinja filters (see
-``emit._env``). Names additionally pass :func:`codegen.names.check_name`, so escaping is
+``backends.common.environment``). Names additionally pass :func:`codegen.spec.names.name_problem`, so escaping is
 the second line of defence for them.
 
 Examples

@@ -248,7 +248,7 @@ def test_400_digit_integer_is_one_line(tmp_path):
 
 
 def test_400_digit_integer_names_its_key(tmp_path):
-    """Needs codegen/spec.py to refuse an integer too large for a float by key."""
+    """Needs codegen/spec/reader.py to refuse an integer too large for a float by key."""
     spec = spec_file(tmp_path, "bigint", "L = 1.0", "L = 1" + "0" * 400)
     one_line_error(cli("generate", str(spec), "--out", str(tmp_path), "--quiet"), 2,
                    "bigint.toml", "parameters.known.L")

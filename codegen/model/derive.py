@@ -40,7 +40,7 @@ _SIZE_CAP = 100_000  # sympy nodes counted at most when describing a stage's inp
 def default_time_limit(seconds: float) -> Iterator[None]:
     """Within the block, :func:`derive` calls without ``time_limit`` get ``seconds``.
 
-    For derivations that run inside other API calls (``emit.generate``,
+    For derivations that run inside other API calls (``pipeline.generate``,
     ``simulate.ensure_package``), which do not pass a limit of their own.
     """
     _check_time_limit(seconds)

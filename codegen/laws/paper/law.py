@@ -1,7 +1,7 @@
 """Stage 6: the adaptive sliding-mode law (23)-(33) for any chain lengths, symbolically.
 
 The law is kept as a short straight-line program over a few intermediate symbols (Z, u,
-e_w, θ̂, t and the gains) instead of one huge expression: ``to_casadi`` composes the pieces
+e_w, θ̂, t and the gains) instead of one huge expression: :mod:`~codegen.laws.paper.program` binds the pieces
 so that shared subexpressions stay shared.
 
 NOTES item 2: u_d,j+1 uses u_d1 as printed in (23), so u̇_d needs only measured q and v:
@@ -30,7 +30,7 @@ class ControlLaw:
     - ``sliding``: c sgn(s) + Σ_j |z_{j,nj}| / Π_i ρ_{j,i} sgn(s), in zs, us, e_w, t;
     - ``Bplus`` = B3ᵀ(B3B3ᵀ)⁻¹ in q (NOTES item 3: a right inverse);
     - ``theta_hat_dot`` (33) in Phi_s (the symbols of Φᵀs) and θ̂;
-    - ``V2`` of (35) in zs; V of (40) is assembled in ``to_casadi``.
+    - ``V2`` of (35) in zs; V of (40) is assembled in the program's monitor.
     """
 
     derivation: Derivation
