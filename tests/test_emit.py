@@ -123,7 +123,8 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         blob = _decode_casadi(raw) if rel.endswith(".casadi") else raw
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
-    assert n_text == 6  # __init__.py, two CasADi C files, controller .c/.h, main.c
+    # __init__.py, _runtime.py, _law.py, two CasADi C files, controller .c/.h, main.c
+    assert n_text == 8
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 
@@ -622,9 +623,11 @@ def test_simulate_equals_a_loop_of_sim_steps(pkg):
 
 
 def test_generated_init_has_no_generator_imports(pkg_dir):
-    src = (pkg_dir / "__init__.py").read_text()
-    imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*)", src))
-    # the standard library only (os, tempfile: the private copy of a stale library), and
-    # numpy and casadi
-    assert imports <= {"json", "math", "os", "tempfile", "warnings", "pathlib", "casadi",
-                       "numpy"}, imports
+    """The package's modules import the standard library, numpy and casadi only (and one
+    another: ``from . import _law``), never the generator."""
+    for rel in ("__init__.py", "_runtime.py", "_law.py"):
+        src = (pkg_dir / rel).read_text()
+        imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*|\.)", src))
+        assert imports <= {"__future__", "collections", "json", "math", "os", "sys",
+                           "tempfile", "typing", "warnings", "pathlib", "casadi", "numpy",
+                           "."}, (rel, imports)

@@ -7,10 +7,12 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import codegen.laws.paper.runtime as law_runtime
 from codegen.backends.c import controller_states, step_bindings
 from codegen.backends.python import RUNTIME
 from codegen.errors import GenerationError
@@ -26,25 +28,44 @@ def unicycle_dir(shared_package):
 def pkg(unicycle_dir):
     return import_package(unicycle_dir)
 
+#: the paper law's runtime rules, shipped as ``_law.py``
+LAW = Path(law_runtime.__file__)
+
 
 def test_runtime_is_ruff_clean():
-    res = subprocess.run([sys.executable, "-m", "ruff", "check", str(RUNTIME)],
+    res = subprocess.run([sys.executable, "-m", "ruff", "check", str(RUNTIME), str(LAW)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
 def test_runtime_type_checks(tmp_path):
-    # a copy on its own, as it ships (``_runtime.py``): mypy would otherwise check the
-    # codegen packages above it too
-    shutil.copy(RUNTIME, tmp_path / "_runtime.py")
+    # copies as they ship (``pkg/_runtime.py``, ``pkg/_law.py``): mypy would otherwise
+    # check the codegen packages above them too
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    shutil.copy(RUNTIME, pkg / "_runtime.py")
+    shutil.copy(LAW, pkg / "_law.py")
     res = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
-                          "--no-incremental", "_runtime.py"],
+                          "--no-incremental", "pkg"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
+def _without_header(text: str) -> str:
+    lines = text.split("\n")
+    assert lines[0].startswith("# GENERATED FILE - DO NOT EDIT."), lines[0]
+    assert lines[1].startswith("# from model spec unicycle.toml (sha256 "), lines[1]
+    assert lines[2].startswith("# Regenerate with:"), lines[2]
+    return "\n".join(lines[3:])
+
+
 def test_package_runtime_is_the_runtime_module_verbatim(unicycle_dir):
-    assert (unicycle_dir / "_runtime.py").read_bytes() == RUNTIME.read_bytes()
+    """Each shipped static module is the generated-file header, then the module itself."""
+    text = (unicycle_dir / "_runtime.py").read_text(encoding="utf-8")
+    assert _without_header(text) == RUNTIME.read_text(encoding="utf-8")
+    law = (unicycle_dir / "_law.py").read_text(encoding="utf-8")
+    assert _without_header(law) == LAW.read_text(encoding="utf-8")
 
 
 def test_init_renders_only_the_per_model_part(unicycle_dir):

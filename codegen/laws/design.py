@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import sympy as sp
 
@@ -73,6 +74,9 @@ class LawDesign:
     switching: str
     #: outputs of the ``controller`` function besides τ and the state derivatives
     reported: tuple[str, ...] = ()
+    #: the law's static runtime module (its rules on p: ``ParameterRules``), shipped in
+    #: every generated Python package as ``_law.py``
+    runtime: Path | None = None
     smoothing: Callable[[LawDesign], LawDesign] | None = None
     #: the law's own pieces, for display and tests (the paper law: a ``ControlLaw``)
     detail: object = None

@@ -20,7 +20,7 @@ import sympy as sp
 from codegen.errors import PropertyError, SpecError
 from codegen.model.distributions import accessibility
 from codegen.model.reduction import Check, Reduced
-from codegen.model.search_types import Normalisation
+from codegen.model.search.types import Normalisation
 from codegen.symbolic import (
     RankSet,
     exact_normal,

@@ -186,7 +186,7 @@ class GeometryReport:
     paper (rank n, n-1, n-2 needed), with the involutivity of Δ1, Δ2 and [s1, Δ1] ⊂ Δ1.
     These are the conditions for the unscaled generator: when dh1·s1 is not constant the
     construction uses s1/(dh1·s1), whose Δ1, Δ2 differ (see
-    :class:`~codegen.model.search_types.ChainedHints`).
+    :class:`~codegen.model.search.types.ChainedHints`).
     """
 
     generator: int

@@ -15,8 +15,8 @@ This module is the public face of that work, which lives in:
 * :mod:`codegen.model.sampling`: numerics at seeded random points (generic ranks);
 * :mod:`codegen.model.distributions`: the accessibility rank (``accessibility``), the report
   of the constructive method (``analyze``), ``rank_generic``;
-* :mod:`codegen.model.search` (with :mod:`~codegen.model.search_types`,
-  :mod:`~codegen.model.search_numeric`, :mod:`~codegen.model.search_exact`): the automatic
+* :mod:`codegen.model.search` (with :mod:`~codegen.model.search.types`,
+  :mod:`~codegen.model.search.numeric`, :mod:`~codegen.model.search.exact`): the automatic
   search ``find_chained_hints`` over an ansatz of elementary functions.
 """
 
@@ -32,7 +32,7 @@ from codegen.model.distributions import (
     rank_generic,
 )
 from codegen.model.search import find_chained_hints
-from codegen.model.search_types import ChainedHints, Normalisation
+from codegen.model.search.types import ChainedHints, Normalisation
 from codegen.symbolic.lie import ad, lie_bracket, lie_derivative
 
 __all__ = [

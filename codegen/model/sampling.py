@@ -3,7 +3,7 @@ seeded random points (the parameters replaced by random positive numbers), gener
 null spaces.
 
 Numbers only locate candidates and measure generic ranks; everything the search returns
-is rebuilt and verified exactly (:mod:`codegen.model.search_exact`).
+is rebuilt and verified exactly (:mod:`codegen.model.search.exact`).
 """
 
 from __future__ import annotations

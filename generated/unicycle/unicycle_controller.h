@@ -22,7 +22,7 @@ typedef struct {
   double p[16];
 } unicycle_controller_t;
 
-/* Default gains and known constants, initial estimates, e_w = 0. */
+/* Default gains and known constants; each controller state at its start value. */
 void unicycle_controller_init(unicycle_controller_t* c);
 
 /* Return codes of unicycle_controller_step. On any code but OK, tau is not to be used

@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 from codegen.backends.common import PackageInput, casadi_c, environment, header
+from codegen.errors import GenerationError
 
 #: the backend's folder under ``templates/``
 TEMPLATES = "python"
@@ -28,6 +29,11 @@ def runtime_source() -> str:
     return RUNTIME.read_text(encoding="utf-8")
 
 
+def shipped(spec_header: list[str], source: str) -> str:
+    """A static module as it ships: the generated-file header, then the module verbatim."""
+    return "\n".join(spec_header) + "\n" + source
+
+
 def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
     """The C files of the package and the functions in each: the closed-loop simulation
     (the RK4 steps and their loops) and the rest, compiled in parallel into one library."""
@@ -37,7 +43,8 @@ def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
 
 
 def render(inp: PackageInput) -> dict[str, str]:
-    """``metadata.json``, the CasADi C, ``__init__.py`` and ``_runtime.py``."""
+    """``metadata.json``, the CasADi C, ``__init__.py``, ``_runtime.py`` and the law's
+    ``_law.py`` (each static module behind the generated-file header)."""
     spec, name = inp.spec, inp.name
     fns = inp.catalogue.functions
     order = sorted(fns)
@@ -48,5 +55,9 @@ def render(inp: PackageInput) -> dict[str, str]:
     ctx = dict(header_py=header(spec, "#"), name=name, summary=spec.summary)
     files["__init__.py"] = environment().get_template(
         f"{TEMPLATES}/package_init.py.j2").render(**ctx)
-    files["_runtime.py"] = runtime_source()
+    files["_runtime.py"] = shipped(header(spec, "#"), runtime_source())
+    if inp.law.runtime is None:
+        raise GenerationError("python backend", inp.law.kind,
+                              "the law ships no runtime rules for its parameters")
+    files["_law.py"] = shipped(header(spec, "#"), inp.law.runtime.read_text(encoding="utf-8"))
     return files

@@ -26,6 +26,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from . import _law  # the control law's rules on p, the file beside this one
+
 _HERE = Path(__file__).resolve().parent
 
 with open(_HERE / "metadata.json", encoding="utf-8") as _fh:
@@ -161,65 +163,8 @@ class SimulationError(RuntimeError):
     """The closed loop diverged: NaN, inf or blow-up."""
 
 
-# the gains in p by role (the known constants come first; their names never look like gains)
-_GAINS = {nm: i for i, nm in enumerate(P_NAMES) if i >= len(metadata["known"])}
-
-
-def _gains_named(stem: str, parts: int = 1) -> tuple[tuple[str, int], ...]:
-    """The gains STEM + n (with parts=2: STEM + n_k), e.g. k_u1, rho_1_1, heat_beta2."""
-    out = []
-    for nm, i in _GAINS.items():
-        rest = nm[len(stem):].split("_") if nm.startswith(stem) else []
-        if len(rest) == parts and all(r.isdigit() for r in rest):
-            out.append((nm, i))
-    return tuple(out)
-
-
-_POSITIVE = _gains_named("k_u") + _gains_named("rho_", 2)
-_NONNEG = tuple((nm, _GAINS[nm]) for nm in ("sigma", "sliding_scale", "adapt_scale"))
-_NONZERO = _gains_named("heat_a") + _gains_named("heat_b") + _gains_named("heat_beta")
-_BETA = tuple(i for _, i in _gains_named("heat_beta"))
-_LAMBDA = [[_GAINS[f"Lambda_{i + 1}_{j + 1}"] for j in range(N_V)] for i in range(N_V)]
-_GAMMA: list[list[int | None]]
-if "Gamma_1" in _GAINS or N_THETA == 0:
-    _GAMMA = [[_GAINS[f"Gamma_{i + 1}"] if i == j else None for j in range(N_THETA)]
-              for i in range(N_THETA)]
-else:
-    _GAMMA = [[_GAINS[f"Gamma_{min(i, j) + 1}_{max(i, j) + 1}"] for j in range(N_THETA)]
-              for i in range(N_THETA)]
-
-
-def _check_gains(p: np.ndarray) -> None:
-    """The spec parser's rules on the controller gains, with its messages."""
-    def fail(key: str, problem: str) -> ValueError:
-        return ValueError(f"{_NAME}: parameter {key}: {problem}")
-
-    for nm, i in _POSITIVE:
-        if p[i] <= 0:
-            raise fail(nm, f"must be positive, got {p[i]}")
-    c = p[_GAINS["c"]]
-    if c <= 0:
-        raise fail("c", f"must be positive, got {c}")
-    if c <= TAU_MAX:
-        raise fail("c", f"c = {c} must exceed tau_max = {TAU_MAX} (c = tau_max + eps)")
-    eig = np.linalg.eigvals(p[_LAMBDA])
-    if not np.all(eig.real > 0):
-        raise fail("Lambda", "needs all eigenvalues in the right half plane, got "
-                   + ", ".join(f"{e:.3g}" for e in eig))
-    if N_THETA:
-        G = np.array([[0.0 if k is None else p[k] for k in row] for row in _GAMMA])
-        if np.any(np.linalg.eigvalsh(G) <= 0):
-            raise fail("Gamma", "must be symmetric positive definite")
-    for _, i in _NONZERO:
-        if p[i] == 0:
-            raise fail("heat", "a_j, b_j and beta_j must be non-zero (Remark 3.1)")
-    if len(set(p[list(_BETA)].tolist())) != len(_BETA):
-        raise fail("heat.beta", "beta_j must be distinct (Remark 3.1)")
-    if p[_GAINS["phi"]] <= 0:
-        raise fail("phi", f"must be positive, got {p[_GAINS['phi']]}")
-    for nm, i in _NONNEG:
-        if p[i] < 0:
-            raise fail(nm, f"must be non-negative, got {p[i]}")
+#: the law's rules on p (``_law.py``: shipped by the control law the package was made with)
+_RULES = _law.ParameterRules(P_NAMES, len(metadata["known"]), N_V, N_THETA)
 
 
 def params(p: Any = None, **overrides: Any) -> np.ndarray:
@@ -245,7 +190,7 @@ def params(p: Any = None, **overrides: Any) -> np.ndarray:
         out[P_NAMES.index(key)] = float(val)
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{_NAME}: parameters must be finite")
-    _check_gains(out)
+    _RULES.check(out, TAU_MAX, _NAME)
     return out
 
 

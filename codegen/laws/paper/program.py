@@ -7,6 +7,8 @@ u_r (26), s (27); Φ and Y0 (22) at ξ = u_r, ξ̇ = u̇_r; τ = B3⁺(Φθ̂ + 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import sympy as sp
 
 from codegen.laws.design import ControllerState, LawDesign, Let, Parameter
@@ -69,6 +71,7 @@ def design_from(law: ControlLaw) -> LawDesign:
     return LawDesign(kind="paper", derivation=d, t=law.t, parameters=params, states=states,
                      program=tuple(lets), monitor=monitor, outputs=outs,
                      checks=law.zform.checks, switching=law.switching, reported=("s", "u_d"),
+                     runtime=Path(__file__).with_name("runtime.py"),
                      smoothing=_smoothed if law.switching == "sign" else None, detail=law)
 
 

@@ -22,7 +22,7 @@ from codegen.symbolic.tan_half import TanHalfField
 @dataclass(frozen=True)
 class Normalisation:
     """How the search's h1, h2 were rescaled to natural units (see
-    :meth:`codegen.model.search_exact.Exact.normalise`): h1 = c1 · raw_h1, h2 = c2 · raw_h2, c1 and c2 constants
+    :meth:`codegen.model.search.exact.Exact.normalise`): h1 = c1 · raw_h1, h2 = c2 · raw_h2, c1 and c2 constants
     (in the parameters).
 
     The chain (10) scales with them: x1 = c1 · raw x1 and x_{1,k} = c2 / c1^(k-2) · raw

@@ -14,11 +14,11 @@ characteristic C of E_{n-3}, which is span{f2, …, ad^{n-4} f2} for every valid
 h2 are first integrals of C (linear conditions), and (h1, h2) is a valid pair iff
 (dh1 ∧ dh2) vanishes on E_{n-3} (bilinear).
 
-The phases, each handing a frozen record (:mod:`codegen.model.search_types`) to the next:
-the Lie flag (:func:`~codegen.model.search_numeric.lie_flag`); per ansatz round the samples
-(:func:`~codegen.model.search_numeric.sample`) and the numerically located candidates
+The phases, each handing a frozen record (:mod:`codegen.model.search.types`) to the next:
+the Lie flag (:func:`~codegen.model.search.numeric.lie_flag`); per ansatz round the samples
+(:func:`~codegen.model.search.numeric.sample`) and the numerically located candidates
 (minimal-support first integrals as h1, then one-parameter combinations from a matrix
-pencil); their exact reconstruction (:class:`~codegen.model.search_exact.Exact`); and the
+pencil); their exact reconstruction (:class:`~codegen.model.search.exact.Exact`); and the
 chain x_{1,2} = h2, x_{1,i+1} = L_{f1} x_{1,i}, verified exactly here: L_{f2} x_{1,i} = 0
 for i < n and L_{f2} x_{1,n} ≠ 0.
 """
@@ -32,9 +32,9 @@ from sympy import QQ
 
 from codegen.errors import PropertyError
 from codegen.model.distributions import HINT, analyze
-from codegen.model.search_exact import Exact, fields
-from codegen.model.search_numeric import ansatz, lie_flag, pencils, sample, singles
-from codegen.model.search_types import (
+from codegen.model.search.exact import Exact, fields
+from codegen.model.search.numeric import ansatz, lie_flag, pencils, sample, singles
+from codegen.model.search.types import (
     Cand,
     ChainedHints,
     Found,

@@ -4,7 +4,7 @@ the location of candidate pairs (h1, h2) over the ansatz basis: first integrals 
 Cauchy characteristic C with minimal support, their partners h2, and one-parameter
 combinations h1 = u + λ w from the generalized eigenvalues of a matrix pencil.
 
-Numbers only locate; :mod:`codegen.model.search_exact` rebuilds every candidate exactly.
+Numbers only locate; :mod:`codegen.model.search.exact` rebuilds every candidate exactly.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import sympy as sp
 from codegen.errors import PropertyError
 from codegen.model.distributions import accessibility
 from codegen.model.sampling import SEED, Span, normalize_rows, null, svd
-from codegen.model.search_types import Cand, Flag, Problem, Samples
+from codegen.model.search.types import Cand, Flag, Problem, Samples
 
 #: the pencil's shift: B0 + σ B1 must be of full rank (else u, w depend on each other)
 _SIGMA = 0.7373

@@ -18,7 +18,7 @@ import sympy as sp
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from codegen.model.search_types import Cand, Flag, Problem, Samples
+from codegen.model.search.types import Cand, Flag, Problem, Samples
 
 
 def _dot(a: Sequence, b: Sequence):
