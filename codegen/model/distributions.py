@@ -23,7 +23,7 @@ from codegen.symbolic.tan_half import TanHalfField, display_simplify
 HINT = "give h1/h2 or T1/T2 in the spec's [chained] table"
 
 
-def rank_generic(vectors: list[sp.Matrix], q, *, points: int = 6, seed: int = 0,
+def rank_generic(vectors: list[sp.Matrix], q: Sequence[sp.Symbol], *, points: int = 6, seed: int = 0,
                  angles: Sequence[sp.Symbol] | None = None) -> int:
     """Generic rank of span{vectors}: the largest numeric rank at seeded random points.
 
@@ -98,7 +98,7 @@ class Accessibility:
                 "(chained systems are controllable), and it is of no use to " + HINT)
 
 
-def accessibility(q, S: sp.Matrix, angles: Sequence[sp.Symbol] = ()) -> Accessibility:
+def accessibility(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symbol] = ()) -> Accessibility:
     """Rank of the accessibility distribution of q̇ = S(q) v (any number of inputs).
 
     Brackets exact (rational functions with t = tan(θ/2)); the rank is the generic rank,
@@ -234,7 +234,7 @@ class GeometryReport:
         return "\n".join(lines)
 
 
-def analyze(q, S: sp.Matrix, *, generator: int = 0) -> GeometryReport:
+def analyze(q: Sequence[sp.Symbol], S: sp.Matrix, *, generator: int = 0) -> GeometryReport:
     """Brackets, ranks and involutivity of Δ0, Δ1, Δ2 (Section 2, before eq. (10)).
 
     ``generator`` is the column of S used as s1 (0 or 1); the other column is s2.

@@ -11,16 +11,18 @@ elements (one common denominator, one cancellation: far faster there than sympy'
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import sympy as sp
 
 
-def lie_derivative(h: sp.Expr, f: sp.Matrix, q) -> sp.Expr:
+def lie_derivative(h: sp.Expr, f: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Expr:
     """Lie derivative L_f h = dh·f = Σ_i (∂h/∂q_i) f_i (used in (10) and in T2)."""
     h = sp.sympify(h)
     return sp.Add(*[sp.diff(h, qi) * f[i] for i, qi in enumerate(q) if f[i] != 0])
 
 
-def lie_bracket(f: sp.Matrix, g: sp.Matrix, q) -> sp.Matrix:
+def lie_bracket(f: sp.Matrix, g: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Matrix:
     """Lie bracket [f, g] = (∂g/∂q) f − (∂f/∂q) g = ad_f g (the brackets of Δ0, Δ1, Δ2)."""
     f = sp.Matrix(f)
     g = sp.Matrix(g)
@@ -28,7 +30,7 @@ def lie_bracket(f: sp.Matrix, g: sp.Matrix, q) -> sp.Matrix:
     return g.jacobian(qs) * f - f.jacobian(qs) * g
 
 
-def ad(f: sp.Matrix, g: sp.Matrix, q, k: int) -> sp.Matrix:
+def ad(f: sp.Matrix, g: sp.Matrix, q: Sequence[sp.Symbol], k: int) -> sp.Matrix:
     """Iterated bracket ad_f^k g = [f, [f, … [f, g]]] (k ≥ 0; ad_f^0 g = g)."""
     if k < 0:
         raise ValueError(f"ad_f^k g needs k >= 0, got {k}")

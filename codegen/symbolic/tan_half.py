@@ -40,6 +40,7 @@ from collections.abc import Sequence
 import numpy as np
 import sympy as sp
 from sympy import QQ
+from sympy.polys.fields import FracElement
 
 from codegen.symbolic.basic import sin_cos
 from codegen.symbolic.normal_form import trig_normal
@@ -80,7 +81,7 @@ class TanHalfField:
         self._atoms: list[tuple[sp.Expr, list]] | None = None  # built by atoms() once
 
     # conversion ------------------------------------------------------------------------
-    def el(self, e: sp.Basic):
+    def el(self, e: sp.Basic) -> FracElement:
         """Field element of a sympy expression, or None if it is not rational in t."""
         e = sp.sympify(e)
         if e in self._cache:
@@ -100,14 +101,14 @@ class TanHalfField:
         return None if any(c is None for c in out) else out
 
     # calculus --------------------------------------------------------------------------
-    def diff(self, F, qi: sp.Symbol):
+    def diff(self, F: FracElement, qi: sp.Symbol) -> FracElement:
         d = F.diff(self.gen[qi])
         if qi in self.t:
             tg = self.gen[self.t[qi]]
             d = d + F.diff(tg) * (tg**2 + 1) / 2
         return d
 
-    def grad(self, F) -> list:
+    def grad(self, F: FracElement) -> list:
         return [self.diff(F, qi) for qi in self.q]
 
     def _pdiff(self, P, qi: sp.Symbol):
@@ -118,7 +119,7 @@ class TanHalfField:
             d = d + P.diff(tg) * (tg**2 + 1) * QQ(1, 2)
         return d
 
-    def lie(self, F, f: Sequence) -> object:
+    def lie(self, F: FracElement, f: Sequence) -> FracElement:
         """L_f F over one common denominator, with a single cancellation at the end."""
         terms = [(qi, fi) for qi, fi in zip(self.q, f, strict=True) if fi]
         if not terms or F.numer == 0:
@@ -142,7 +143,7 @@ class TanHalfField:
         """[f, g]_i = L_f g_i − L_g f_i."""
         return [self.lie(gi, f) - self.lie(fi, g) for fi, gi in zip(f, g, strict=True)]
 
-    def is_const(self, F) -> bool:
+    def is_const(self, F: FracElement) -> bool:
         """No coordinate appears (parameters may)."""
         for poly in (F.numer, F.denom):
             for mon in poly.monoms():
@@ -151,7 +152,7 @@ class TanHalfField:
         return True
 
     # evaluation ------------------------------------------------------------------------
-    def subs(self, F, point: Sequence[tuple]):
+    def subs(self, F: FracElement, point: Sequence[tuple]) -> FracElement:
         """F at a rational point (raises ZeroDivisionError on a pole)."""
         return F.subs(list(point)) if point else F
 
@@ -166,7 +167,7 @@ class TanHalfField:
             pts.append((self.gen[t], QQ(num, int(rng.integers(7, 41)))))
         return pts
 
-    def to_sympy(self, F) -> sp.Expr:
+    def to_sympy(self, F: FracElement) -> sp.Expr:
         """Back to sympy, t → tan(θ/2) (used only when no nicer form is found)."""
         e = F.as_expr()
         return e.xreplace({t: sp.tan(a / 2) for a, t in self.t.items()})
@@ -192,7 +193,7 @@ class TanHalfField:
         self._atoms = out
         return out
 
-    def factors(self, F) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]] | None:
+    def factors(self, F: FracElement) -> tuple[sp.Expr, list[tuple[sp.Expr, int]]] | None:
         """F = c · Π b^e with b trigonometric atoms or polynomials free of angles, as
         (c, [(b, e)]); None if some factor is neither."""
         if F == 0:
@@ -240,7 +241,7 @@ class TanHalfField:
             return None
         return sp.Rational(c.numerator, c.denominator), _tan_powers(powers)
 
-    def pretty(self, F, fallback: sp.Expr | None = None) -> sp.Expr:
+    def pretty(self, F: FracElement, fallback: sp.Expr | None = None) -> sp.Expr:
         """A readable trigonometric form of F (product of trig factors when possible)."""
         if F == 0:
             return sp.Integer(0)

@@ -18,6 +18,7 @@ import time
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -176,7 +177,7 @@ def _mapped(pkg, name: str, R: int):
     return f
 
 
-def run_group(pkg, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float) -> np.ndarray:
     """The runs ``(q0, theta, seed)`` of one group, side by side; one row per run.
 
     Columns: |Z(T)|, max |τ|, V(0), V(T), diverged (1.0/0.0), an estimate that must be
@@ -244,7 +245,7 @@ def _batch(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
     return run_group(_package(path), cases, T, dt)
 
 
-def draw_cases(pkg, runs: int, *, seed: int = 0, q_spread: float = 0.5,
+def draw_cases(pkg: ModuleType, runs: int, *, seed: int = 0, q_spread: float = 0.5,
                theta_spread: float = 0.5) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """The sweep's runs ``(q0, theta, disturbance seed)``, drawn from ``seed``."""
     rng = np.random.default_rng(seed)

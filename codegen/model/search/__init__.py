@@ -26,6 +26,7 @@ for i < n and L_{f2} x_{1,n} ≠ 0.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 
 import sympy as sp
 from sympy import QQ
@@ -46,7 +47,8 @@ from codegen.symbolic.lie import lie_derivative
 __all__ = ["ChainedHints", "Normalisation", "find_chained_hints"]
 
 
-def find_chained_hints(q, S: sp.Matrix, angles, *, model: str = "model") -> ChainedHints:
+def find_chained_hints(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symbol], *,
+                       model: str = "model") -> ChainedHints:
     """Find h1, h2 for the constructive method (10) of a two-input system q̇ = S(q) v.
 
     Both columns of S are tried as generator; the generator is rescaled by

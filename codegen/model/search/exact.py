@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import sympy as sp
 from sympy import QQ
+from sympy.polys.fields import FracElement
 from sympy.polys.matrices import DomainMatrix
 
 from codegen.model.search.types import Cand, Flag, Problem, Samples
@@ -38,7 +39,7 @@ def _combo(vectors: Sequence[Sequence], rng: np.random.Generator) -> list:
             for i in range(len(vectors[0]))]
 
 
-def fields(pb: Problem, h1e, g: int):
+def fields(pb: Problem, h1e: FracElement, g: int) -> tuple | None:
     """scale = L_{s_g} h1, f1 = s_g / scale, f2 = the field of E0 annihilated by dh1;
     None when dh1·s_g = 0."""
     alg = pb.alg
@@ -157,7 +158,7 @@ class Exact:
         return comb[0], comb[2], ("h1 = u + λ w, u, w first integrals of C, λ a generalized "
                                   "eigenvalue of the pencil of (dh1 ∧ dh2)|E = 0")
 
-    def pencil_lambda(self, U, Wf, T2: tuple[int, ...], lam_num: float) -> object | None:
+    def pencil_lambda(self, U: object, Wf: object, T2: tuple[int, ...], lam_num: float) -> object | None:
         """λ with (dU + λ dW) ∧ dz = 0 on E_{n-3} for some z supported on T2 (exact): the
         root nearest ``lam_num`` of the gcd of exact determinants."""
         lam = sp.Dummy("lam")
@@ -217,7 +218,7 @@ class Exact:
         return make
 
     # -- h2 -------------------------------------------------------------------------------
-    def h2(self, h1e, T2: tuple[int, ...]) -> tuple[sp.Expr, object, dict] | None:
+    def h2(self, h1e: FracElement, T2: tuple[int, ...]) -> tuple[sp.Expr, object, dict] | None:
         """h2 supported on T2 with dh2·C = 0 and (dh1 ∧ dh2)|E_{n-3} = 0 (exact).
 
         For h1 with dh1·C = 0 these are the conditions dh2·Δ2 = 0 of the paper: Δ2 is C
@@ -250,7 +251,7 @@ class Exact:
         return self.combine(T2, ns[0])
 
     # -- combinations over the basis ------------------------------------------------------
-    def combine(self, T, coeffs) -> tuple[sp.Expr, object, dict] | None:
+    def combine(self, T: object, coeffs: Sequence) -> tuple[sp.Expr, object, dict] | None:
         """Σ coeffs_k b_k (k ∈ T), normalised to coefficient 1 on the first (simplest)
         basis element; returns (expression, field element, {k: coefficient})."""
         alg = self.alg

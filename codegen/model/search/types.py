@@ -6,6 +6,7 @@ verified pair)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NoReturn
 
@@ -109,7 +110,8 @@ class Problem:
     s: tuple[list, list]
 
     @classmethod
-    def create(cls, q, S: sp.Matrix, angles, model: str) -> Problem:
+    def create(cls, q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symbol],
+               model: str) -> Problem:
         q = tuple(q)
         params = sorted(S.free_symbols - set(q), key=str)
         ang = {a for a in q if a in set(angles)} | (trig_symbols(S) & set(q))
