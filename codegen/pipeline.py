@@ -26,7 +26,7 @@ from codegen.model.derive import Derivation, current_time_limit, derive, describ
 from codegen.numeric.closed_loop import chunked
 from codegen.numeric.functions import CasadiModel, build_casadi
 from codegen.spec.reader import ModelSpec, load_model
-from codegen.symbolic.core import fixed_sympy_random
+from codegen.symbolic import fixed_sympy_random
 
 CHUNK = 1000
 

@@ -16,16 +16,10 @@ import pytest
 import sympy as sp
 
 from codegen.errors import PropertyError
-from codegen.model.geometry import (
-    ChainedHints,
-    GeometryReport,
-    ad,
-    analyze,
-    find_chained_hints,
-    lie_bracket,
-    lie_derivative,
-    rank_generic,
-)
+from codegen.model.distributions import GeometryReport, analyze, rank_generic
+from codegen.model.search import find_chained_hints
+from codegen.model.search.types import ChainedHints
+from codegen.symbolic import ad, lie_bracket, lie_derivative
 
 x, y, z, w = sp.symbols("x y z w", real=True)
 theta, phi = sp.symbols("theta phi", real=True)

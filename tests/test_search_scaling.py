@@ -16,8 +16,8 @@ import sympy as sp
 import cli
 import codegen
 from codegen.errors import PropertyError
-from codegen.model.distributions import _short
-from codegen.model.geometry import accessibility, analyze, find_chained_hints
+from codegen.model.distributions import _short, accessibility, analyze
+from codegen.model.search import find_chained_hints
 from codegen.tools.report import show, show_geometry
 
 MODELS = Path(__file__).parent / "models"

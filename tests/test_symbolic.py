@@ -63,22 +63,6 @@ def test_generated_bytes_do_not_depend_on_the_hash_seed(tmp_path):
     assert trees[0] and all(t == trees[0] for t in trees[1:])
 
 
-def test_old_import_paths_re_export_the_same_objects():
-    """codegen.symbolic.core and codegen.model.geometry are re-exports of the modules the
-    code moved to (other stages import from them)."""
-    import codegen.symbolic as sym
-    import codegen.symbolic.core as core
-    from codegen.model import distributions, geometry, search, search_types
-
-    for name in core.__all__:
-        if hasattr(sym, name):
-            assert getattr(core, name) is getattr(sym, name), name
-    assert geometry.find_chained_hints is search.find_chained_hints
-    assert geometry.accessibility is distributions.accessibility
-    assert geometry.Normalisation is search_types.Normalisation
-    assert geometry.lie_derivative is sym.lie_derivative
-
-
 def test_the_two_tan_half_angle_engines_agree_on_zero():
     """trig_normal (the pipeline's normal form) and TanHalfField (the search's field) are
     two implementations of t = tan(a/2) (codegen.symbolic.tan_half says why): an

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sympy as sp
 
 from codegen.model.derive import Derivation
-from codegen.symbolic.core import simp
+from codegen.symbolic import simp
 
 
 def invert_T1(d: Derivation, Z: sp.Matrix, zs: tuple[sp.Symbol, ...]) -> dict | None:

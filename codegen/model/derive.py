@@ -27,7 +27,7 @@ from codegen.model.regressor import BaseParam, Regressor, regressor
 from codegen.model.skew import SkewForm, skew_form
 from codegen.model.transformed import Transformed, transform_dynamics
 from codegen.spec.reader import ModelSpec, load_model
-from codegen.symbolic.core import fixed_sympy_random, sample_points
+from codegen.symbolic import fixed_sympy_random, sample_points
 
 #: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
 #: says otherwise (the bundled models take a few seconds to about a minute)

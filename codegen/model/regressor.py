@@ -18,7 +18,7 @@ from codegen.errors import PropertyError, SpecError
 from codegen.model.reduction import Check
 from codegen.model.skew import SkewForm
 from codegen.spec.reader import ModelSpec
-from codegen.symbolic.core import (
+from codegen.symbolic import (
     free_symbols_sorted,
     poly_coeffs,
     sample_points,

@@ -13,7 +13,7 @@ import sympy as sp
 
 from codegen.model.reduction import Check, time_derivative
 from codegen.model.transformed import Transformed
-from codegen.symbolic.core import simp_matrix, zero_test
+from codegen.symbolic import simp_matrix, zero_test
 
 
 @dataclass(frozen=True)

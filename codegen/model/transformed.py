@@ -8,7 +8,7 @@ import sympy as sp
 
 from codegen.model.chained import ChainedForm
 from codegen.model.reduction import time_derivative
-from codegen.symbolic.core import simp_matrix
+from codegen.symbolic import simp_matrix
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,7 @@ Modules: :mod:`~codegen.symbolic.basic` (elementary rewrites and measures),
 (inverses by adjugate and determinant),
 :mod:`~codegen.symbolic.tan_half` (the two exact engines in t = tan(a/2): the normal form of
 :mod:`~codegen.symbolic.normal_form` / :mod:`~codegen.symbolic.frac`, and the field of the
-chained-form search). ``codegen.symbolic.core`` re-exports the public names too (the old
-single module).
+chained-form search).
 """
 
 from codegen.symbolic.basic import (

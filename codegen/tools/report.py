@@ -105,7 +105,8 @@ def show_geometry(spec: ModelSpec) -> str:
     normalisation of its h1, h2 and its effect on Z."""
     from codegen.errors import CodegenError
     from codegen.model.chained import construct_from_h, generator_of
-    from codegen.model.geometry import accessibility, analyze, find_chained_hints
+    from codegen.model.distributions import accessibility, analyze
+    from codegen.model.search import find_chained_hints
     from codegen.model.reduction import reduce_dynamics
 
     red = reduce_dynamics(spec)

@@ -12,7 +12,7 @@ from codegen.laws.paper.zform import ZForm
 from codegen.model.derive import Derivation
 from codegen.model.regressor import gamma_matrix
 from codegen.spec.names import Gain
-from codegen.symbolic.core import simp_matrix
+from codegen.symbolic import simp_matrix
 
 
 @dataclass(frozen=True)

@@ -137,7 +137,7 @@ def _chained_versions(d: Derivation, zf: ZForm, Bplus: sp.Matrix):
     unicycle M3 is [[I0 + m0 z2², m0 z2], [m0 z2, m0]] instead of a trigonometric sum).
     """
     from codegen.model.chained_coords import in_chained_coordinates, invert_T1
-    from codegen.symbolic.core import zero_test
+    from codegen.symbolic import zero_test
 
     if len(d.q) > MAX_N_CHAINED_COORDS:
         return None, None, None

@@ -15,7 +15,7 @@ from codegen.model.chained import chained_field
 from codegen.model.derive import Derivation
 from codegen.model.reduction import Check
 from codegen.spec.names import Gain
-from codegen.symbolic.core import simp_matrix, zero_test
+from codegen.symbolic import simp_matrix, zero_test
 
 
 @dataclass(frozen=True)
