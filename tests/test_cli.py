@@ -29,7 +29,10 @@ def test_models_lists_every_bundled_model(capsys):
     assert code == 0
     lines = out.strip().splitlines()
     assert lines[0].split()[:4] == ["name", "n", "m", "chained"]
-    assert {ln.split()[0] for ln in lines[1:]} == set(codegen.list_models())
+    # the bundled files, then one line per model family (trailers:K)
+    assert {ln.split()[0] for ln in lines[1:]} == set(codegen.list_models()) | {"trailers:K"}
+    fam = next(ln for ln in lines if ln.startswith("trailers:K "))
+    assert fam.split()[1:3] == ["K+3", "2"] and "K = 0..8" in fam
     uni = next(ln for ln in lines if ln.startswith("unicycle "))
     assert uni.split()[1:5] == ["3", "2", "3", "m0,I0"]
 
@@ -180,7 +183,7 @@ def test_main_in_process_lists_models(capsys):
     assert main(["models"]) == 0
     out = capsys.readouterr().out
     names = [ln.split()[0] for ln in out.strip().splitlines()[1:]]
-    assert names == sorted(codegen.list_models()) and "unicycle" in names
+    assert names == [*sorted(codegen.list_models()), "trailers:K"] and "unicycle" in names
     with pytest.raises(SystemExit) as exc:  # as argparse does for --help
         main(["--version"])
     assert exc.value.code == 0

@@ -21,6 +21,7 @@ import sympy as sp
 from codegen.errors import SpecError
 from codegen.spec.controller import read_controller
 from codegen.spec.expr import parse_expr, parse_matrix
+from codegen.spec.families import family_help, family_member, family_text
 from codegen.spec.names import name_problem
 from codegen.spec.schema import (
     ChainedSpec,
@@ -31,6 +32,7 @@ from codegen.spec.schema import (
     UnknownParam,
 )
 from codegen.spec.tree import TreeReader, finite_float
+from codegen.symbolic.simplify import simp
 
 __all__ = [
     "MODELS_DIR",
@@ -96,13 +98,17 @@ def resolve(name_or_path: str | Path) -> Path:
     Raises
     ------
     SpecError
-        No such file and no bundled model of that name (with a close match, if any).
+        No such file and no bundled model of that name (with a close match, if any); a
+        family target (``trailers:K``, which has no file: see :func:`load_model`).
 
     Examples
     --------
     >>> resolve("unicycle").name
     'unicycle.toml'
     """
+    if family_member(name_or_path) is not None:
+        raise SpecError(str(name_or_path), "", "a member of a model family: generated text, "
+                        "no file (load it with load_model)")
     p = Path(name_or_path)
     text = str(name_or_path)
     bare = isinstance(name_or_path, str) and "/" not in text and p.suffix != ".toml"
@@ -119,22 +125,28 @@ def resolve(name_or_path: str | Path) -> Path:
     close = difflib.get_close_matches(str(name_or_path), names, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     raise SpecError(str(name_or_path), "", f"not a spec file nor a bundled model{hint}; "
-                    f"bundled: {', '.join(names)}")
+                    f"bundled: {', '.join(names)}; families: {family_help()}")
 
 
 def load_model(name_or_path: str | Path) -> ModelSpec:
     """Read and validate a spec, by bundled name or by path.
 
+    A str ``FAMILY:K`` names a member of a model family (:mod:`codegen.spec.families`,
+    ``trailers:K`` for K = 0..8): its TOML text is generated, then read like a file (a file
+    of that name in the current directory does not shadow it).
+
     Parameters
     ----------
     name_or_path : str or Path
-        A bundled model name (see :func:`list_models`) or the path of a TOML spec file.
+        A bundled model name (see :func:`list_models`), a family member
+        (``"trailers:3"``) or the path of a TOML spec file.
 
     Returns
     -------
     ModelSpec
-        The validated spec; its ``source`` is the file name for a bundled model, the path
-        otherwise, and ``sha256`` the hash of the file's bytes.
+        The validated spec; its ``source`` is the file name for a bundled model, the
+        target (``trailers:3``) for a family member, the path otherwise, and ``sha256`` the
+        hash of the file's bytes (of the generated text).
 
     Raises
     ------
@@ -156,10 +168,22 @@ def load_model(name_or_path: str | Path) -> ModelSpec:
     (3, 2, 2)
     >>> spec.source
     'unicycle.toml'
+    >>> load_model("trailers:3").n
+    6
+    >>> load_model("trailers:3").name
+    'trailers_3'
     """
+    if family_member(name_or_path) is not None:
+        assert isinstance(name_or_path, str)
+        # a member of a model family (codegen.spec.families): generated text, no file
+        return _parse_bytes(family_text(name_or_path).encode("utf-8"), name_or_path)
     path = resolve(name_or_path)
-    raw = path.read_bytes()
-    source = path.name if path.parent == MODELS_DIR else str(path)
+    return _parse_bytes(path.read_bytes(),
+                        path.name if path.parent == MODELS_DIR else str(path))
+
+
+def _parse_bytes(raw: bytes, source: str) -> ModelSpec:
+    """A spec's bytes (a file's or a family member's text) to the validated spec."""
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
@@ -380,7 +404,7 @@ def _read_inertia(rd: TreeReader, dyn: dict, qdot: tuple[sp.Symbol, ...], syms: 
     if any(s in M.free_symbols for s in qdot):
         raise rd.fail("dynamics.kinetic_energy", "is not quadratic in the velocities "
                       f"{', '.join(s.name for s in qdot)}")
-    return sp.Matrix(n, n, lambda i, j: sp.simplify(M[i, j]))
+    return sp.Matrix(n, n, lambda i, j: simp(M[i, j]))
 
 
 def _read_constraints(rd: TreeReader, data: dict, syms: dict,

@@ -14,7 +14,10 @@ SHOWABLE = ("S", "T1", "T2", "Psi", "Z", "M1", "C1", "G1", "B1", "M3", "C3", "G3
 
 
 def models_table() -> str:
-    """One line per bundled model: n, m, chains, unknown parameters, summary."""
+    """One line per bundled model: n, m, chains, unknown parameters, summary; then one line
+    per model family (``trailers:K``), its sizes as formulas in K (no member is loaded)."""
+    from codegen.spec.families import FAMILIES
+
     rows = [("name", "n", "m", "chained", "unknown", "summary")]
     for name in list_models():
         s = load_model(name)
@@ -24,6 +27,9 @@ def models_table() -> str:
             ch = "h1,h2" if s.chained.kind == "h" else "auto"
         rows.append((name, str(s.n), str(s.m), ch,
                      ",".join(p.symbol.name for p in s.unknown), s.summary))
+    for fam, (lo, hi, _, what) in FAMILIES.items():
+        rows.append((f"{fam}:K", "K+3", "2", "h1,h2", "m0,I0,m_i,I_i",
+                     f"K = {lo}..{hi}: {what}"))
     w = [max(len(r[i]) for r in rows) for i in range(5)]
     return "\n".join("  ".join(r[i].ljust(w[i]) for i in range(5)) + "  " + r[5] for r in rows)
 
@@ -106,8 +112,8 @@ def show_geometry(spec: ModelSpec) -> str:
     from codegen.errors import CodegenError
     from codegen.model.chained import construct_from_h, generator_of
     from codegen.model.distributions import accessibility, analyze
-    from codegen.model.search import find_chained_hints
     from codegen.model.reduction import reduce_dynamics
+    from codegen.model.search import find_chained_hints
 
     red = reduce_dynamics(spec)
     n = len(red.q)

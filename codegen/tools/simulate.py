@@ -22,7 +22,9 @@ TARGET_RULES = (
     "TARGET is a path when it contains a path separator or ends in .toml: a directory "
     "holding metadata.json is a generated package, used as it is; a file is a model spec. "
     "A bare word is the bundled model of that name when one exists (a file or directory "
-    "of that name in the current directory does not shadow it), else a path as above. A "
+    "of that name in the current directory does not shadow it), else a path as above; "
+    "a bare FAMILY:K (trailers:3) is that member of a model family (a generated spec; no "
+    "file shadows it either). A "
     "spec is run from OUT/NAME (--gen-dir, default generated/), reused only when its "
     "metadata.json has the spec's sha256 and this generator's version and its compiled "
     "library reports the same sha256; otherwise the package is regenerated first."
@@ -135,11 +137,14 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
     """The package directory for TARGET by :data:`TARGET_RULES`: an existing package as it
     is; for a spec its package in OUT/NAME, regenerated unless it is up to date."""
     from codegen.pipeline import GENERATED_BY, GenerateConfig, generate
+    from codegen.spec.families import is_family_target
     from codegen.spec.reader import MODELS_DIR, load_model
 
     spec_file: str | Path
     if not is_path_target(target) and (MODELS_DIR / f"{target}.toml").is_file():
         spec_file = MODELS_DIR / f"{target}.toml"
+    elif not is_path_target(target) and is_family_target(target):
+        spec_file = str(target)  # trailers:K, a family member (bad ones: load_model says so)
     else:
         p = Path(target)
         if is_package_dir(p):
