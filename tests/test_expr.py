@@ -9,6 +9,7 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from fractions import Fraction
@@ -346,10 +347,32 @@ def test_undefined_values_are_refused(text: str, problem: str) -> None:
 # bounds
 
 
+def _calls(fn):
+    """fn() and the number of Python and C function calls it made: a measure of work
+    that, unlike a wall-clock time, does not depend on the machine's load."""
+    n = 0
+
+    def count(frame, event, arg):
+        nonlocal n
+        if event in ("call", "c_call"):
+            n += 1
+
+    sys.setprofile(count)
+    try:
+        out = fn()
+    finally:
+        sys.setprofile(None)
+    return out, n
+
+
+#: a refusal is a walk over the syntax tree (at most ~45 000 calls here); parsing into
+#: sympy, or a single sp.simplify, is over 500 000
+REFUSAL_CALLS = 100_000
+
+
 def _quickly_refused(text: str, problem: str) -> None:
-    start = time.perf_counter()
-    message = refused(text)
-    assert time.perf_counter() - start < 0.5
+    message, calls = _calls(lambda: refused(text))
+    assert calls < REFUSAL_CALLS, f"{calls} function calls before the refusal"
     assert problem in message, message
 
 
@@ -393,9 +416,8 @@ def test_long_chains_are_one_level_and_fast() -> None:
     names = {f"x{i}": sp.Symbol(f"x{i}") for i in range(700)}
     text = "+".join(f"x{i}" for i in range(700))
     assert len(text) <= MAX_LENGTH
-    start = time.perf_counter()
-    got = parse(text, names)
-    assert time.perf_counter() - start < 1.0
+    got, calls = _calls(lambda: parse(text, names))
+    assert calls < 5 * REFUSAL_CALLS, calls  # linear in the chain (~120 000 calls)
     assert got == sp.Add(*names.values())
     assert parse("-".join(["x"] * 900)) == -898 * x
     assert parse("*".join(["x"] * 900)) == x**900
