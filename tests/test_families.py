@@ -279,3 +279,13 @@ def test_verify_trailers_1_passes(capsys):
     out = capsys.readouterr().out
     assert code == 0, out
     assert "FAILED" not in out and "skew-symmetric" in out
+
+
+def test_generated_header_names_the_family_target():
+    """A family member's files say how to regenerate them: ``generate trailers:2``."""
+    from codegen.backends.common import header
+
+    assert header(codegen.load_model("trailers:2"), "#")[2] == (
+        "# Regenerate with: python cli.py generate trailers:2")
+    assert header(codegen.load_model("unicycle"), "//")[2] == (
+        "// Regenerate with: python cli.py generate unicycle")
