@@ -365,9 +365,10 @@ def _calls(fn):
     return out, n
 
 
-#: a refusal is a walk over the syntax tree (at most ~45 000 calls here); parsing into
-#: sympy, or a single sp.simplify, is over 500 000
-REFUSAL_CALLS = 100_000
+#: a refusal is a walk over the syntax tree (at most ~45 000 calls here, ~135 000 for the
+#: sign of a sum with sin(pi/120), which sympy evaluates once); a single sp.simplify of
+#: sin(x)**2 + cos(x)**2 is ~560 000, parsing and simplifying a refused text far more
+REFUSAL_CALLS = 300_000
 
 
 def _quickly_refused(text: str, problem: str) -> None:
@@ -417,7 +418,7 @@ def test_long_chains_are_one_level_and_fast() -> None:
     text = "+".join(f"x{i}" for i in range(700))
     assert len(text) <= MAX_LENGTH
     got, calls = _calls(lambda: parse(text, names))
-    assert calls < 5 * REFUSAL_CALLS, calls  # linear in the chain (~120 000 calls)
+    assert calls < 500_000, calls  # linear in the chain (~120 000 calls)
     assert got == sp.Add(*names.values())
     assert parse("-".join(["x"] * 900)) == -898 * x
     assert parse("*".join(["x"] * 900)) == x**900
