@@ -50,7 +50,7 @@ def test_generated_bytes_do_not_depend_on_the_hash_seed(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     trees = []
-    for seed in ("0", "1", "2", "3"):
+    for seed in ("0", "1", "2", "3", "4", "5", "6", "7"):
         out = tmp_path / seed
         res = subprocess.run([sys.executable, str(root / "cli.py"), "generate", "unicycle",
                               "--out", str(out), "--no-compile", "--quiet"],

@@ -34,6 +34,7 @@ from codegen.symbolic import (
     vanishes_at,
     zero_test,
 )
+from codegen.symbolic.factoring import expr_factor_list
 
 
 @dataclass(frozen=True)
@@ -402,7 +403,7 @@ def _unique_factors(exprs: list[sp.Expr]) -> list[sp.Expr]:
         factors = []
         for part in (num, den):
             try:
-                factors += sp.factor_list(part)[1]
+                factors += expr_factor_list(part)[1]
             except sp.PolynomialError:
                 factors.append((part, 1))
         for f, _ in factors:

@@ -9,7 +9,12 @@ from __future__ import annotations
 import sympy as sp
 
 from codegen.model.derive import Derivation
-from codegen.symbolic import simp
+from codegen.symbolic import exact_normal, simp, simp_matrix
+from codegen.symbolic.factoring import factor_expr
+
+
+def _is_zero(e: sp.Expr) -> bool:
+    return exact_normal(e) == 0
 
 
 def invert_T1(d: Derivation, Z: sp.Matrix, zs: tuple[sp.Symbol, ...]) -> dict | None:
@@ -27,7 +32,7 @@ def invert_T1(d: Derivation, Z: sp.Matrix, zs: tuple[sp.Symbol, ...]) -> dict | 
             if len(present) == 1:
                 c = sp.diff(e, present[0])
                 if not c.has(present[0]) and c != 0:
-                    hit = (present[0], sp.simplify(-(e - c * present[0]) / c))
+                    hit = (present[0], simp(-(e - c * present[0]) / c))
                     break
         if hit is not None:
             sol = {k: v.subs(hit[0], hit[1]) for k, v in sol.items()}
@@ -38,12 +43,12 @@ def invert_T1(d: Derivation, Z: sp.Matrix, zs: tuple[sp.Symbol, ...]) -> dict | 
             A, b = sp.linear_eq_to_matrix(eqs, unknown)
         except (sp.PolynomialError, ValueError, NotImplementedError):
             return None
-        if A.has(*unknown) or A.rank(simplify=True) < len(unknown):
+        if A.has(*unknown) or A.rank(iszerofunc=_is_zero) < len(unknown):
             return None
-        x = sp.simplify(A.pinv() * b) if A.rows != A.cols else (A.LUsolve(b)).applyfunc(sp.simplify)
+        x = simp_matrix(A.pinv() * b if A.rows != A.cols else A.LUsolve(b))
         for k, qk in enumerate(unknown):
             sol[qk] = x[k]
-        sol = {k: sp.simplify(v.subs(sol)) for k, v in sol.items()}
+        sol = {k: simp(v.subs(sol)) for k, v in sol.items()}
         unknown = []
     return sol
 
@@ -52,4 +57,4 @@ def in_chained_coordinates(d: Derivation, A: sp.Matrix, sub: dict) -> sp.Matrix:
     """A(q, v) as a function of Z and u, given q = T1⁻¹(Z) from :func:`invert_T1`."""
     v_of_u = d.T2 * sp.Matrix(d.u)
     sub_v = {vi: v_of_u[i] for i, vi in enumerate(d.v)}
-    return A.subs(sub_v).subs(sub).applyfunc(lambda e: sp.factor(simp(sp.expand_trig(e))))
+    return A.subs(sub_v).subs(sub).applyfunc(lambda e: factor_expr(simp(sp.expand_trig(e))))

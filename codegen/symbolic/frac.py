@@ -20,6 +20,7 @@ import math
 import sympy as sp
 
 from codegen.symbolic.basic import TRIG
+from codegen.symbolic.factoring import factor_list
 
 
 class _Unsupported(Exception):
@@ -246,7 +247,7 @@ def _factors(p) -> tuple:
     if p.is_ground:
         return p.LC, {}
     if len(p) <= FACTOR_DEN_TERMS:
-        c, fl = p.factor_list()
+        c, fl = factor_list(p)
         out: dict = {}
         for f, e in fl:
             fc, f = _primitive(f)

@@ -17,6 +17,7 @@ from functools import cache
 import sympy as sp
 
 from codegen.symbolic.basic import node_count, sin_cos
+from codegen.symbolic.factoring import factor_list
 from codegen.symbolic.frac import _primitive, _scan, _to_poly, _Unsupported
 
 #: Denominators (numerators) up to this many terms are also tried in factored form;
@@ -113,7 +114,7 @@ def _present(num: dict, den: dict, R) -> list[sp.Expr]:
 
     def fac(p, limit):
         if len(p) <= limit:
-            c, fs = p.factor_list()
+            c, fs = factor_list(p)
             return sp.Integer(int(c)), sp.Mul(*[f.as_expr() ** m for f, m in fs])
         # cheap: only the monomial factor
         mon = tuple(min(ks) for ks in zip(*p.keys(), strict=True))

@@ -9,14 +9,9 @@ from collections.abc import Iterator
 
 import sympy as sp
 
-from codegen.symbolic.basic import TRIG, node_count, trig_symbols
+from codegen.symbolic.basic import TRIG, node_count
 from codegen.symbolic.normal_form import BOTH_BASES_OPS, trig_normal
 
-#: Small inputs in a single angle (count_ops up to this) keep the original strategy
-#: (trigsimp, then :func:`_simp_small`), whose output is the most readable (and is what
-#: the paper's unicycle reproduces); everything else uses :func:`trig_normal`: trigsimp
-#: costs seconds per entry once two angles mix (car, trailers), minutes for big ones.
-SMALL_OPS = 100
 #: simp keeps its input when the normal form is this many times bigger (sums of terms
 #: with many unrelated denominators; in the pipeline the ratio stays below 6).
 BLOWUP = 10
@@ -46,10 +41,11 @@ def fixed_sympy_random(seed: int = SYMPY_SEED) -> Iterator[None]:
 
 
 def simp(e: sp.Expr) -> sp.Expr:
-    """Simplify one scalar: cheap rewrites first, ``sp.simplify`` only for small terms.
-
-    Rational functions of sines and cosines go through the exact normal form of
-    :func:`trig_normal`: an expression that vanishes identically simplifies to 0.
+    """Simplify one scalar, deterministically: rational functions of sines and cosines go
+    through the exact normal form of :func:`trig_normal` (an expression that vanishes
+    identically simplifies to 0), other rational functions through ``cancel`` (polynomial
+    gcds); ``trigsimp``, ``factor`` and ``simplify`` are never called (their multivariate
+    factoring, Wang's algorithm, is randomised).
     """
     e = sp.sympify(e)
     if e.is_number or e.is_Symbol:
@@ -59,8 +55,8 @@ def simp(e: sp.Expr) -> sp.Expr:
     normal = trig_normal(e)
     if normal is not None and normal == 0:
         return sp.Integer(0)
-    if normal is None or (len(trig_symbols([e])) <= 1 and sp.count_ops(e) <= SMALL_OPS):
-        return _simp_small(sp.trigsimp(sp.cancel(sp.expand(e))))
+    if normal is None:  # trig functions inside others (sqrt(sin(x))): no normal form
+        return _simp_small(sp.cancel(sp.expand(e)))
     ne = node_count(e)
     if ne < min(node_count(normal, BOTH_BASES_OPS), BOTH_BASES_OPS):
         return e  # already smaller than its normal form (sin(2*x + 3*y))
@@ -70,7 +66,7 @@ def simp(e: sp.Expr) -> sp.Expr:
 
 
 def _simp_small(out: sp.Expr) -> sp.Expr:
-    # sp.simplify is not used: its running time depends on the hash seed (one CI run
+    # sp.simplify is not used: its running time depended on the hash seed (one CI run
     # spent minutes on a unicycle regressor column that another ran in under a second)
     factored = sp.factor_terms(out)
     return factored if sp.count_ops(factored) < sp.count_ops(out) else out

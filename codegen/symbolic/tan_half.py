@@ -43,7 +43,9 @@ from sympy import QQ
 from sympy.polys.fields import FracElement
 
 from codegen.symbolic.basic import sin_cos
+from codegen.symbolic.factoring import factor_expr, factor_list
 from codegen.symbolic.normal_form import trig_normal
+from codegen.symbolic.simplify import simp
 
 __all__ = ["TanHalfField", "display_simplify", "trig_normal"]
 
@@ -186,7 +188,7 @@ class TanHalfField:
         out = []
         for c in cand:
             F = self.el(c)
-            facs = [(p, m) for p, m in F.numer.factor_list()[1]
+            facs = [(p, m) for p, m in factor_list(F.numer)[1]
                     if any(p.diff(self.rgen[t]) != 0 for t in self.t.values())]
             if facs:
                 out.append((c, facs))
@@ -227,7 +229,7 @@ class TanHalfField:
                     powers[atom] = powers.get(atom, 0) + sign
             if any(p.diff(g) != 0 for g in tgens):
                 return None
-            for b, e in _powers(sp.factor(p.as_expr())):
+            for b, e in _powers(factor_expr(p.as_expr())):
                 powers[b] = powers.get(b, 0) + sign * e
         expr = sp.Mul(*[b**e for b, e in powers.items()])
         G = self.el(expr)
@@ -246,7 +248,7 @@ class TanHalfField:
         if F == 0:
             return sp.Integer(0)
         if self.is_const(F):
-            return sp.factor(F.as_expr())
+            return factor_expr(F.as_expr())
         fac = self.factors(F)
         if fac is not None:
             c, pw = fac
@@ -284,13 +286,14 @@ def _powers(expr: sp.Expr) -> list[tuple[sp.Expr, int]]:
 
 
 def display_simplify(e: sp.Expr) -> sp.Expr:
-    """Cheap simplification for display; sp.simplify only for small expressions."""
+    """Cheap simplification for display (:func:`~codegen.symbolic.simplify.simp` for small
+    expressions; never sympy's randomised ``simplify``)."""
     e = sp.sympify(e)
     if e.is_number or e.is_Symbol:
         return e
     out = sp.cancel(e) if not e.has(sp.sin, sp.cos, sp.tan) else e
     if sp.count_ops(out) <= 60:
-        alt = sp.simplify(out)
+        alt = simp(out)
         if sp.count_ops(alt) <= sp.count_ops(out):
             out = alt
     return out

@@ -20,6 +20,7 @@ from sympy.polys.fields import FracElement
 from sympy.polys.matrices import DomainMatrix
 
 from codegen.model.search.types import Cand, Flag, Problem, Samples
+from codegen.symbolic.factoring import factor_expr
 
 
 def _dot(a: Sequence, b: Sequence):
@@ -189,7 +190,7 @@ class Exact:
                 best, err = r, e
         if best is None or err > 1e-5 * (1 + abs(lam_num)):
             return None
-        return sp.factor(best)
+        return factor_expr(best)
 
     def _pencil_rows(self, U, Wf, T2: tuple[int, ...], lam: sp.Dummy) -> Callable:
         """The rows (in λ) of (dU + λ dW) ∧ dz at a rational point, z over T2."""
@@ -260,7 +261,7 @@ class Exact:
             return None
         piv = nz[0][1]
         cs = {k: c / piv for k, c in nz}
-        expr = sp.Add(*[sp.factor(c.as_expr()) * self.smp.basis[k] for k, c in cs.items()])
+        expr = sp.Add(*[factor_expr(c.as_expr()) * self.smp.basis[k] for k, c in cs.items()])
         el = sum((c * self.smp.bel[k] for k, c in cs.items()), alg.zero)
         return expr, el, cs
 
