@@ -35,6 +35,7 @@ from codegen.symbolic import (
     zero_test,
 )
 from codegen.symbolic.factoring import expr_factor_list
+from codegen.symbolic.flint_field import field_for
 
 
 @dataclass(frozen=True)
@@ -282,7 +283,7 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
         domain.append(detA)
     X = tf.X
     jac = X.jacobian(q)
-    detJ = simp(jac.det(method="berkowitz"))
+    detJ = jacobian_det(X, q)
     if detJ == 0:
         raise PropertyError(src, "chained form", "T1 is not a change of coordinates: "
                             "det(dT1/dq) = 0", key="chained.T1")
@@ -304,6 +305,29 @@ def chained_form(red: Reduced, mode: str = "spec") -> ChainedForm:
     return ChainedForm(reduced=red, X=X, T2=T2, T2inv=A, u=u, chains=tuple(tf.chains),
                        domain=tuple(domain), method=tf.method, h1=tf.h1, h2=tf.h2,
                        checks=tuple(checks), target=target, normalisation=tf.normalisation)
+
+
+def jacobian_det(X: sp.Matrix, q: tuple[sp.Symbol, ...]) -> sp.Expr:
+    """det(∂T1/∂q) up to a non-zero constant, as a product of its factors (trigonometric
+    atoms such as cos(theta1 - theta2) and polynomials), exactly: over FLINT
+    (:class:`~codegen.symbolic.flint_field.FlintTrig`) when T1 is rational in sin, cos of
+    the angles, else by sympy (Berkowitz, then :func:`simp`). Only where it vanishes
+    matters (the domain), and 0 means T1 is not a change of coordinates.
+    """
+    F = field_for(list(X) + list(q))
+    rows = [F.el(x) for x in X]
+    if any(r is None for r in rows):
+        return simp(X.jacobian(q).det(method="berkowitz"))
+    det = F.det([[F.diff(r, qi) for qi in q] for r in rows])
+    if det.is_zero():
+        return sp.Integer(0)
+    factors = F.trig_factors(det)
+    if factors is None:  # cannot happen for det != 0; kept as the sympy route's answer
+        return simp(X.jacobian(q).det(method="berkowitz"))
+    out = sp.Integer(1)
+    for b, e in factors:
+        out *= b**e
+    return out
 
 
 def _transform(red: Reduced, mode: str) -> _Transform:

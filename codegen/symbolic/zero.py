@@ -14,7 +14,10 @@ import numpy as np
 import sympy as sp
 
 from codegen.symbolic.basic import free_symbols_sorted
+from codegen.symbolic.flint_field import exact_zeros
 from codegen.symbolic.simplify import simp
+
+_EXACT = "exact (normal form modulo sin² + cos² − 1, FLINT)"
 
 #: random points of a numeric zero test
 N_POINTS = 24
@@ -62,14 +65,21 @@ def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: i
               simplify: bool = True) -> ZeroResult:
     """Is every entry of ``A`` identically zero?
 
-    Exact simplification first; entries it cannot reduce are evaluated at
-    :data:`N_POINTS` random points inside the domain (relative tolerance 1e-9).
+    Exact first: the tan-half rational normal form over FLINT
+    (:func:`~codegen.symbolic.flint_field.exact_zeros`), then simplification for what it
+    cannot represent; entries neither reduces are evaluated at :data:`N_POINTS` random
+    points inside the domain (relative tolerance 1e-9).
     """
     M = sp.Matrix([A]) if not isinstance(A, sp.MatrixBase) else A
     left = []
-    for idx in range(len(M)):
+    todo = [idx for idx in range(len(M)) if M[idx] != 0]
+    exact = dict(zip(todo, exact_zeros([M[i] for i in todo]), strict=True)) if todo else {}
+    for idx in todo:
         e = M[idx]
-        if e == 0:
+        if exact[idx] is not None:
+            if not exact[idx]:
+                i, j = divmod(idx, M.cols)
+                return ZeroResult(False, _EXACT, f"entry [{i}, {j}] = {e}")
             continue
         if simplify:
             e2 = simp(e)
@@ -78,7 +88,10 @@ def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: i
             e = e2
         left.append((idx, e))
     if not left:
-        return ZeroResult(True, "symbolic (simplification)")
+        how = [h for h, used in ((_EXACT, any(v for v in exact.values())),
+                                 ("symbolic (simplification)",
+                                  any(v is None for v in exact.values()))) if used]
+        return ZeroResult(True, " and ".join(how) or "exact (every entry is 0)")
     syms = free_symbols_sorted(*(e for _, e in left), *domain)
     pts = sample_points(syms, seed=seed, domain=domain)
     for idx, e in left:
