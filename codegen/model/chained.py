@@ -322,7 +322,10 @@ def jacobian_det(X: sp.Matrix, q: tuple[sp.Symbol, ...]) -> sp.Expr:
     if det.is_zero():
         return sp.Integer(0)
     factors = F.trig_factors(det)
-    if factors is None:  # cannot happen for det != 0; kept as the sympy route's answer
+    atoms = {a for a, _ in F.atoms()}
+    if factors is None or any(b not in atoms and b.has(*F.angles) for b, _ in factors):
+        # a factor mixing angles and other coordinates ((x sin a - y cos a)^2): the sympy
+        # route writes it as a power of a smaller factor, which the domain shows
         return simp(X.jacobian(q).det(method="berkowitz"))
     out = sp.Integer(1)
     for b, e in factors:

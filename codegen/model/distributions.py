@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from codegen.model.sampling import SEED, Sampler, Span, num_rank
+from codegen.model.sampling import SEED, FlintSampler, Sampler, Span, num_rank
 from codegen.symbolic.basic import trig_symbols
+from codegen.symbolic.flint_field import FlintTrig
 from codegen.symbolic.lie import lie_bracket
 from codegen.symbolic.tan_half import TanHalfField, display_simplify
 
@@ -101,21 +102,22 @@ class Accessibility:
 def accessibility(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symbol] = ()) -> Accessibility:
     """Rank of the accessibility distribution of q̇ = S(q) v (any number of inputs).
 
-    Brackets exact (rational functions with t = tan(θ/2)); the rank is the generic rank,
-    numeric at seeded sample points (:class:`~codegen.model.sampling.Span`); ``still`` is exact."""
+    Brackets exact (rational functions of sin, cos of the angles over FLINT, modulo
+    sin² + cos² − 1); the rank is the generic rank, numeric at seeded sample points
+    (:class:`~codegen.model.sampling.Span`); ``still`` is exact."""
     q = tuple(q)
     S = sp.Matrix(S)
     n, m = S.shape
     params = sorted(S.free_symbols - set(q), key=str)
     ang = {a for a in q if a in set(angles)} | (trig_symbols(S) & set(q))
-    alg = TanHalfField(q, [a for a in q if a in ang], params)
+    alg = FlintTrig([*q, *params], [a for a in q if a in ang])
     cols = [alg.vec(S[:, k]) for k in range(m)]
-    how = ("Lie brackets exact (rational functions, t = tan(angle/2)); rank generic, "
-           "numeric at 6 seeded sample points")
+    how = ("Lie brackets exact (rational functions of sin, cos modulo sin^2 + cos^2 - 1, "
+           "FLINT); rank generic, numeric at 6 seeded sample points")
     if any(c is None for c in cols):
         raise ValueError("accessibility: S is not rational in the coordinates and sin/cos "
                          "of the angles")
-    span = Span(Sampler(alg), n)
+    span = Span(FlintSampler(alg, q), n)
     vecs: list = []
     for c in cols:
         if span.rank([*vecs, c]) > len(vecs):
@@ -126,8 +128,8 @@ def accessibility(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symb
         added = []
         for j in newest:
             for c in cols:
-                b = alg.bracket(c, vecs[j])
-                if all(x == 0 for x in b):
+                b = alg.bracket(c, vecs[j], q)
+                if all(x.is_zero() for x in b):
                     continue
                 if span.rank([*vecs, b]) > len(vecs):
                     vecs.append(b)
@@ -141,7 +143,7 @@ def accessibility(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Symb
             growth.append(len(vecs))
     rank = len(vecs)
     still = () if rank == n else tuple(s for i, s in enumerate(q)
-                                       if all(v[i] == 0 for v in vecs))
+                                       if all(v[i].is_zero() for v in vecs))
     return Accessibility(n=n, rank=rank, growth=tuple(growth), still=still, how=how, m=m)
 
 

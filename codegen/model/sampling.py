@@ -15,6 +15,7 @@ import numpy as np
 import sympy as sp
 from sympy.polys.fields import FracElement
 
+from codegen.symbolic.flint_field import FlintTrig
 from codegen.symbolic.tan_half import TanHalfField
 
 #: relative tolerance of a numeric rank
@@ -61,6 +62,39 @@ class Sampler:
                 except (ZeroDivisionError, TypeError, ValueError, OverflowError):
                     val = np.full(len(exprs), np.nan)
             return val
+
+        return call
+
+
+class FlintSampler:
+    """:class:`Sampler` for the elements of :class:`~codegen.symbolic.flint_field.FlintTrig`:
+    the same seeded points (coordinates in ±1.3, angles in ±1.1, parameters in 0.8..1.7)."""
+
+    def __init__(self, alg: FlintTrig, q: Sequence[sp.Symbol], seed: int = SEED):
+        self.alg = alg
+        self.q = tuple(q)
+        self.rng = np.random.default_rng(seed)
+        self.pvals = {p: float(self.rng.uniform(0.8, 1.7)) for p in alg.symbols
+                      if p not in set(self.q)}
+
+    def points(self, k: int) -> np.ndarray:
+        pts = self.rng.uniform(-1.3, 1.3, size=(k, len(self.q)))
+        for i, s in enumerate(self.q):
+            if s in self.alg.angles:
+                pts[:, i] = self.rng.uniform(-1.1, 1.1, size=k)
+        return pts
+
+    def compile(self, elements: Sequence) -> Callable[[np.ndarray], np.ndarray]:
+        fn = self.alg.evaluator(list(elements))
+
+        def call(qv: np.ndarray) -> np.ndarray:
+            vals = dict(self.pvals)
+            vals.update(zip(self.q, (float(v) for v in qv), strict=True))
+            with np.errstate(all="ignore"):
+                try:
+                    return fn(self.alg.generator_values(vals))
+                except (ZeroDivisionError, OverflowError):
+                    return np.full(len(elements), np.nan)
 
         return call
 

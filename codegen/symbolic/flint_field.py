@@ -31,9 +31,11 @@ True
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 
 import flint
+import numpy as np
 import sympy as sp
 
 from codegen.symbolic.basic import TRIG, trig_symbols
@@ -351,6 +353,54 @@ class FlintTrig:
         if d is None:
             d = self._dcache[key] = self._d(self.factors[j], x)
         return d
+
+    def vec(self, v: sp.Matrix) -> list[Frac] | None:
+        """The elements of a column (None if one is not rational in sin, cos)."""
+        out = [self.el(c) for c in v]
+        return None if any(c is None for c in out) else out
+
+    def lie(self, F: Frac, f: Sequence[Frac], q: Sequence[sp.Symbol]) -> Frac:
+        """L_f F = Σ_i f_i ∂F/∂q_i."""
+        return _sum([fi * self.diff(F, qi) for qi, fi in zip(q, f, strict=True)
+                     if not fi.is_zero()], self.zero)
+
+    def bracket(self, f: Sequence[Frac], g: Sequence[Frac], q: Sequence[sp.Symbol]
+                ) -> list[Frac]:
+        """[f, g]_i = L_f g_i − L_g f_i."""
+        return [self.lie(gi, f, q) - self.lie(fi, g, q) for fi, gi in zip(f, g, strict=True)]
+
+    def generator_values(self, values: dict) -> np.ndarray:
+        """Float values of the generators: the symbols' from ``values``, then sin a, cos a."""
+        out = [float(values[x]) for x in self.symbols]
+        out += [math.sin(float(values[a])) for a in self.angles]
+        out += [math.cos(float(values[a])) for a in self.angles]
+        return np.array(out)
+
+    def evaluator(self, elements: Sequence[Frac]):
+        """A function of :meth:`generator_values` giving the elements' float values."""
+        def terms(p):
+            mons = np.array(p.monoms(), dtype=np.int64).reshape(-1, self.ctx.nvars())
+            return mons, np.array([float(c) for c in p.coeffs()])
+
+        nums = [terms(e.num) for e in elements]
+        facs = sorted({i for e in elements for i in e.den})
+        fac_terms = {i: terms(self.factors[i]) for i in facs}
+
+        def peval(g, mc):
+            mons, coeffs = mc
+            return float(coeffs @ np.prod(g ** mons, axis=1)) if len(coeffs) else 0.0
+
+        def call(g: np.ndarray) -> np.ndarray:
+            fv = {i: peval(g, mc) for i, mc in fac_terms.items()}
+            out = np.empty(len(elements))
+            for k, (e, mc) in enumerate(zip(elements, nums, strict=True)):
+                d = float(e.c)
+                for i, ex in e.den.items():
+                    d *= fv[i] ** ex
+                out[k] = peval(g, mc) / d if d != 0 else np.nan
+            return out
+
+        return call
 
     def det(self, A: Sequence[Sequence[Frac]]) -> Frac:
         """Determinant by Gaussian elimination in the field (exact, pivoting on the first

@@ -17,7 +17,7 @@ from codegen.symbolic.basic import free_symbols_sorted
 from codegen.symbolic.flint_field import exact_zeros
 from codegen.symbolic.simplify import simp
 
-_EXACT = "exact (normal form modulo sin² + cos² − 1, FLINT)"
+_EXACT = "symbolic, exact (normal form modulo sin^2 + cos^2 - 1, FLINT)"
 
 #: random points of a numeric zero test
 N_POINTS = 24
