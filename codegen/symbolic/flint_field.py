@@ -436,6 +436,14 @@ class FlintTrig:
                                                             zip(gens, mon, strict=False) if k]))
         return sp.Add(*terms)
 
+    def to_sympy(self, F: Frac) -> sp.Expr:
+        """num / (c Π f^e) in sin and cos: the numerator expanded, the denominator as a
+        product of its factors."""
+        den = sp.Integer(F.c)
+        for i, e in sorted(F.den.items()):
+            den *= self.poly_expr(self.factors[i]) ** e
+        return self.poly_expr(F.num) / den
+
     def has_trig(self, p) -> bool:
         """Does p contain some s_a or c_a?"""
         k = len(self.symbols)
