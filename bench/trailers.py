@@ -25,8 +25,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def _child(target: str, out: str) -> None:
-    """Generate ``target`` into ``out``, printing one JSON line per finished stage."""
+def _child(target: str, out: str, budget: str) -> None:
+    """Generate ``target`` into ``out`` (derivation limit ``budget`` s), printing one JSON
+    line per stage as it starts."""
     import resource
 
     t0 = time.perf_counter()
@@ -34,9 +35,10 @@ def _child(target: str, out: str) -> None:
     def say(stage: str) -> None:
         print(json.dumps({"at": time.perf_counter() - t0, "stage": stage}), flush=True)
 
-    from codegen.pipeline import GenerateConfig, generate
+    from codegen.pipeline import DeriveOptions, GenerateConfig, generate
 
-    g = generate(target, GenerateConfig(out=Path(out)), progress=say)
+    cfg = GenerateConfig(out=Path(out), derive=DeriveOptions(time_limit=float(budget)))
+    g = generate(target, cfg, progress=say)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"done": True, "timings": g.timings, "peak_mib": peak,
                       "compiled": g.compiled}), flush=True)
@@ -45,7 +47,8 @@ def _child(target: str, out: str) -> None:
 def run_one(K: int, budget: float) -> dict:
     """One cold generation of trailers:K within ``budget`` seconds."""
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--_child", f"trailers:{K}", out]
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--_child", f"trailers:{K}", out,
+               str(budget)]
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -90,7 +93,7 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=1200.0, help="seconds per K")
     ap.add_argument("--total", type=float, default=1200.0, help="seconds for all K")
     ap.add_argument("--out", default=str(HERE / "results" / "trailers.json"))
-    ap.add_argument("--_child", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--_child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._child:
         _child(*args._child)

@@ -52,17 +52,41 @@ def simp(e: sp.Expr) -> sp.Expr:
         return e
     if not e.has(*TRIG):
         return _simp_small(sp.cancel(e))
+    ne = node_count(e)
+    predicted = _flint_terms(e)
+    if predicted == 0:
+        return sp.Integer(0)
+    if predicted is not None and predicted > min(BLOWUP * ne, FLINT_TERMS):
+        return e  # the normal form would be discarded as too big: do not build it
     normal = trig_normal(e)
     if normal is not None and normal == 0:
         return sp.Integer(0)
     if normal is None:  # trig functions inside others (sqrt(sin(x))): no normal form
         return _simp_small(sp.cancel(sp.expand(e)))
-    ne = node_count(e)
     if ne < min(node_count(normal, BOTH_BASES_OPS), BOTH_BASES_OPS):
         return e  # already smaller than its normal form (sin(2*x + 3*y))
     if node_count(normal, BLOWUP * ne) > BLOWUP * ne:
         return e  # a single fraction of many unrelated denominators: keep e's structure
     return normal
+
+
+#: simp keeps an expression whose FLINT normal form has more numerator terms than this
+FLINT_TERMS = 100_000
+
+
+def _flint_terms(e: sp.Expr) -> int | None:
+    """Terms of the numerator of e's FLINT normal form (0 iff e vanishes identically), a
+    fast predictor of the size of :func:`trig_normal`'s result: at least one node per
+    term. None if e is not rational in sin, cos.
+
+    For three trailers an entry of M2 of 2006 nodes has 161 274 terms: the sympy normal
+    form took 98 s to find that it is too big to keep (the bundled models stay below
+    6 terms per node, so their results do not change).
+    """
+    from codegen.symbolic.flint_field import field_for
+
+    el = field_for([e]).el(e)
+    return None if el is None else len(el.num)
 
 
 def _simp_small(out: sp.Expr) -> sp.Expr:
