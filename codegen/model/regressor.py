@@ -190,9 +190,21 @@ def _rank_check(Phi: sp.Matrix, known: dict) -> Check:
     if p == 0:
         return Check(name, True, "no unknown parameters", "rank 0 of 0")
     stack = _column_samples([Phi[:, k] for k in range(p)], known, n=RANK_POINTS)
-    sv = np.linalg.svd(stack, compute_uv=False)
-    r = int(np.sum(sv > 1e-9 * sv[0])) if sv[0] > 0 else 0
+    r = _rank(stack)
     return Check(name, r == p, how, f"rank {r} of {p}")
+
+
+def _rank(A: np.ndarray) -> int:
+    """Numeric column rank: singular values above 1e-9 of the largest, the columns scaled
+    to unit length first (parameters of different units: kg and kg m²)."""
+    norms = np.linalg.norm(A, axis=0)
+    if A.size == 0 or not np.all(np.isfinite(A)):
+        return int(np.linalg.matrix_rank(np.nan_to_num(A)))
+    A = A[:, norms > 0] / norms[norms > 0]
+    if A.shape[1] == 0:
+        return 0
+    sv = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(sv > 1e-9 * sv[0]))
 
 
 #: exponents tried for each known constant in a merge coefficient r * prod(k_i ** e_i)
@@ -257,7 +269,9 @@ def _merge_dependent(cols: list[sp.Matrix], defs: list[sp.Expr], source: str,
     comb: dict[int, list[tuple[int, sp.Expr]]] = {}
     for k in range(len(cols)):
         trial = kept + [k]
-        if np.linalg.matrix_rank(samples[0][:, trial], tol=1e-9) == len(trial):
+        # the same criterion as the identifiability check (:func:`_rank`): an absolute
+        # tolerance kept a dependent column of trailers:3, whose samples reach 1e6
+        if _rank(samples[0][:, trial]) == len(trial):
             kept.append(k)
             continue
         coefs = [np.linalg.lstsq(S[:, kept], S[:, k], rcond=None)[0] for S in samples]
