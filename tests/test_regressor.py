@@ -60,3 +60,22 @@ def test_scalar_gamma_sizes_itself_to_the_base_parameters(wheel):
 
     law = control_law(wheel)
     assert law.gains.Gamma_inv.shape == (2, 2)
+
+
+def test_rank_is_relative_and_scale_free():
+    """The merge of dependent columns and the identifiability check share one criterion:
+    singular values relative to the largest, columns of unit length. An absolute tolerance
+    kept a dependent column of trailers:3 (samples of order 1e6, rounding 1e-7), and the
+    identifiability check then failed with rank 4 of 5."""
+    import numpy as np
+
+    from codegen.model.regressor import _rank
+
+    rng = np.random.default_rng(0)
+    v = rng.uniform(1e5, 1e6, 24)
+    dependent = np.column_stack([v, 3 * v * (1 + 1e-13 * rng.standard_normal(24))])
+    assert np.linalg.matrix_rank(dependent, tol=1e-9) == 2  # the old criterion
+    assert _rank(dependent) == 1
+    w = rng.uniform(-1, 1, 24)
+    assert _rank(np.column_stack([v, 1e-6 * w])) == 2  # kg next to g m²: still rank 2
+    assert _rank(np.column_stack([v, 0 * w])) == 1  # a zero column
