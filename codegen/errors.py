@@ -145,14 +145,24 @@ class OverBudget(BaseException):
         self.token = token
 
 
-# the hard_limit blocks active in the main thread, outermost first: [deadline, token, fired]
+# the hard_limit blocks active in the main thread, outermost first:
+# [deadline, token, when it last fired or None]
 _LIMITS: list[list] = []
+
+#: seconds after which an expired limit fires again while its block still runs: Python
+#: swallows an exception raised in a gc callback or __del__ (seen in CI inside
+#: hypothesis's gc hook), and the block must not then run on unbounded
+RETRY = 0.05
+
+
+def _due(lim: list) -> float:
+    return lim[0] if lim[2] is None else lim[2] + RETRY
 
 
 def _arm() -> None:
-    pending = [lim[0] for lim in _LIMITS if not lim[2]]
-    if pending:
-        signal.setitimer(signal.ITIMER_REAL, max(min(pending) - time.monotonic(), 1e-4))
+    if _LIMITS:
+        due = min(_due(lim) for lim in _LIMITS)
+        signal.setitimer(signal.ITIMER_REAL, max(due - time.monotonic(), 1e-4))
     else:
         signal.setitimer(signal.ITIMER_REAL, 0)
 
@@ -160,8 +170,8 @@ def _arm() -> None:
 def _ring(signum, frame) -> None:
     now = time.monotonic()
     for lim in _LIMITS:  # the outermost expired limit wins: it ends the inner ones too
-        if not lim[2] and lim[0] <= now + 1e-3:
-            lim[2] = True
+        if _due(lim) <= now + 1e-3:
+            lim[2] = now
             _arm()
             raise OverBudget(lim[1])
     _arm()
@@ -186,7 +196,7 @@ def hard_limit(seconds: float) -> Iterator[object | None]:
         yield None
         return
     token = object()
-    entry = [time.monotonic() + seconds, token, False]
+    entry = [time.monotonic() + seconds, token, None]
     previous = signal.signal(signal.SIGALRM, _ring) if not _LIMITS else None
     try:
         _LIMITS.append(entry)

@@ -94,3 +94,28 @@ def test_simulate_rejects_bad_arguments(gen_dir):
         pkg.simulate(T=0.1, p={"k9": 1.0})
     with pytest.raises(ValueError, match="T and dt must be positive"):
         pkg.simulate(T=-1.0)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_hard_limit_fires_again_when_its_exception_is_swallowed():
+    """An OverBudget raised inside a gc callback or __del__ is printed and dropped by
+    Python (seen in CI); the limit must fire again while its block still runs."""
+    import time as _time
+
+    from codegen.errors import OverBudget, hard_limit
+
+    class Swallows:
+        def __del__(self):
+            _time.sleep(0.3)  # the alarm rings here, and Python ignores the exception
+
+    caught = None
+    t0 = _time.monotonic()
+    with hard_limit(0.1) as token:
+        try:
+            Swallows()  # destroyed at once: __del__ runs while the limit expires
+            while _time.monotonic() - t0 < 5:
+                pass
+        except OverBudget as exc:
+            caught = exc
+    assert caught is not None and caught.token is token
+    assert _time.monotonic() - t0 < 1.0
