@@ -7,6 +7,7 @@ arguments), :func:`node_count`, :func:`free_symbols_sorted` and :func:`poly_coef
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable, Sequence
 
 import sympy as sp
@@ -41,6 +42,17 @@ def trig_symbols(exprs: Iterable[sp.Basic]) -> set[sp.Symbol]:
     for e in exprs:
         for at in sp.sympify(e).atoms(*TRIG):
             out |= at.args[0].free_symbols
+    return out
+
+
+def trig_atoms(angles: Sequence[sp.Symbol]) -> list[sp.Expr]:
+    """cos, sin of each angle and of the sums and differences of two: the factors a domain
+    is written in (cos(theta1 - theta2) != 0)."""
+    out: list[sp.Expr] = []
+    for a in angles:
+        out += [sp.cos(a), sp.sin(a)]
+    for a, b in itertools.combinations(angles, 2):
+        out += [sp.cos(a - b), sp.sin(a - b), sp.cos(a + b), sp.sin(a + b)]
     return out
 
 

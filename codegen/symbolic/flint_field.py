@@ -30,7 +30,6 @@ True
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
@@ -38,7 +37,7 @@ import flint
 import numpy as np
 import sympy as sp
 
-from codegen.symbolic.basic import TRIG, trig_symbols
+from codegen.symbolic.basic import TRIG, trig_atoms, trig_symbols
 
 __all__ = ["FlintTrig", "Frac", "exact_zeros", "field_for"]
 
@@ -221,7 +220,7 @@ class FlintTrig:
 
     def register(self, p) -> tuple[int, dict[int, int]]:
         """p = unit · Π f_i^e_i with registered irreducible f_i: (unit, {i: e_i})."""
-        content, facs = p.factor()
+        content, facs = p.factor()  # FLINT's factoring: deterministic (fixed seed)
         unit = int(content)
         den: dict[int, int] = {}
         for f, m in facs:
@@ -463,13 +462,8 @@ class FlintTrig:
         irreducible factors (in some s_a, c_a) of their numerators."""
         if self._atoms is not None:
             return self._atoms
-        cand: list[sp.Expr] = []
-        for a in self.angles:
-            cand += [sp.cos(a), sp.sin(a)]
-        for a, b in itertools.combinations(self.angles, 2):
-            cand += [sp.cos(a - b), sp.sin(a - b), sp.cos(a + b), sp.sin(a + b)]
         out = []
-        for c in cand:
+        for c in trig_atoms(self.angles):
             facs = [(k, m) for k, f, m in self._normal_factors(self._el(c).num)
                     if self.has_trig(f)]
             if facs:

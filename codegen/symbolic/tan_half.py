@@ -34,7 +34,6 @@ Lie derivative. So both stay, behind this module.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,7 +41,7 @@ import sympy as sp
 from sympy import QQ
 from sympy.polys.fields import FracElement
 
-from codegen.symbolic.basic import sin_cos
+from codegen.symbolic.basic import sin_cos, trig_atoms
 from codegen.symbolic.factoring import factor_expr, factor_list
 from codegen.symbolic.normal_form import trig_normal
 from codegen.symbolic.simplify import simp
@@ -180,13 +179,8 @@ class TanHalfField:
         irreducible polynomial factors of their numerators in t."""
         if self._atoms is not None:
             return self._atoms
-        cand: list[sp.Expr] = []
-        for a in self.angles:
-            cand += [sp.cos(a), sp.sin(a)]
-        for a, b in itertools.combinations(self.angles, 2):
-            cand += [sp.cos(a - b), sp.sin(a - b), sp.cos(a + b), sp.sin(a + b)]
         out = []
-        for c in cand:
+        for c in trig_atoms(self.angles):
             F = self.el(c)
             facs = [(p, m) for p, m in factor_list(F.numer)[1]
                     if any(p.diff(self.rgen[t]) != 0 for t in self.t.values())]
