@@ -89,9 +89,7 @@ class Frac:
             self.c, self.den = 1, {}
             return
         if self.c != 1:
-            g = int(self.num.content()).__abs__()
-            from math import gcd
-            g = gcd(g, self.c)
+            g = math.gcd(abs(int(self.num.content())), self.c)
             if g > 1:
                 self.num = self.num / g
                 self.c //= g
@@ -123,12 +121,11 @@ class Frac:
             return self
         if self.num.is_zero():
             return o
-        from math import lcm
         den = dict(self.den)
         for i, e in o.den.items():
             if e > den.get(i, 0):
                 den[i] = e
-        c = lcm(self.c, o.c)
+        c = math.lcm(self.c, o.c)
         return Frac(self.F, self._scaled(den, c) + o._scaled(den, c), c, den)
 
     def __neg__(self) -> Frac:
@@ -164,13 +161,6 @@ class Frac:
             return self.inv() ** (-k)
         return Frac(self.F, self.num ** k, self.c ** k,
                     {i: e * k for i, e in self.den.items()}, reduced=True)
-
-    def expanded_den(self):
-        """c · Π f^e as one polynomial."""
-        out = self.F.poly_one * self.c
-        for i, e in self.den.items():
-            out = out * self.F.factors[i] ** e
-        return out
 
 
 class FlintTrig:
@@ -434,14 +424,6 @@ class FlintTrig:
             terms.append(sp.Integer(int(coeff)) * sp.Mul(*[g**k for g, k in
                                                             zip(gens, mon, strict=False) if k]))
         return sp.Add(*terms)
-
-    def to_sympy(self, F: Frac) -> sp.Expr:
-        """num / (c Π f^e) in sin and cos: the numerator expanded, the denominator as a
-        product of its factors."""
-        den = sp.Integer(F.c)
-        for i, e in sorted(F.den.items()):
-            den *= self.poly_expr(self.factors[i]) ** e
-        return self.poly_expr(F.num) / den
 
     def has_trig(self, p) -> bool:
         """Does p contain some s_a or c_a?"""
