@@ -13,7 +13,7 @@ from conftest import GENERATED_MODELS as MODELS  # noqa: E402
 
 from codegen.errors import GenerationError
 from codegen.laws.paper import z_form
-from codegen.numeric.translate import Translator
+from codegen.symbolic.to_casadi import Translator
 from codegen.tools.simulate import import_package
 
 RTOL = 1e-10

@@ -26,6 +26,7 @@ from codegen.symbolic import (
     simp_matrix,
     zero_test,
 )
+from codegen.symbolic.evaluate import values_at
 
 
 @dataclass(frozen=True)
@@ -227,11 +228,12 @@ def _column_samples(cols: list[sp.Matrix], kv: dict, n: int = 16):
     """Columns at ``n`` points of their other symbols, the known constants at ``kv``."""
     syms = free_symbols_sorted(*cols)
     vary = [s for s in syms if s not in kv]
-    pts = sample_points(vary, n=n, seed=11)
-    fs = [sp.lambdify(syms, c, "numpy") for c in cols]
-    return np.array([[np.array(f(*[p[s] if s in p else kv[s] for s in syms]),
-                               dtype=float).ravel() for p in pts] for f in fs]
-                    ).reshape(len(cols), -1).T
+    pts = [{**kv, **p} for p in sample_points(vary, n=n, seed=11)]
+    flat = [e for c in cols for e in c]
+    vals = values_at(flat, syms, pts)  # (points, entries), columns one after the other
+    rows = cols[0].rows if cols else 0
+    return vals.reshape(len(pts), len(cols), rows).transpose(0, 2, 1).reshape(
+        len(pts) * rows, len(cols))
 
 
 def _coefficient(values: list[float], settings: list[dict]) -> sp.Expr | None:
@@ -244,11 +246,34 @@ def _coefficient(values: list[float], settings: list[dict]) -> sp.Expr | None:
         mono = [float(np.prod([kv[s] ** e for s, e in zip(syms, exps, strict=True)]))
                 for kv in settings]
         r = values[0] / mono[0]
-        if all(abs(r * mo - v) <= 1e-9 * max(1.0, abs(v)) for mo, v in zip(mono, values,
+        # loose tolerances: the merge is verified exactly (or certified) afterwards
+        if all(abs(r * mo - v) <= 1e-7 * max(1.0, abs(v)) for mo, v in zip(mono, values,
                                                                          strict=True)):
-            rat = sp.nsimplify(r, tolerance=1e-10, rational=True)
+            rat = sp.nsimplify(r, tolerance=1e-7 * max(1.0, abs(r)), rational=True)
             return rat * sp.Mul(*[s**e for s, e in zip(syms, exps, strict=True)])
     return None
+
+
+def _combination(samples: list[np.ndarray], kept: list[int], k: int,
+                 settings: list[dict]) -> list[sp.Expr | None]:
+    """Coefficients r_i (monomials in the known constants) with col_k = Σ r_i col_i, from
+    least squares on unit-scaled columns: the columns of four trailers differ by orders of
+    magnitude at the sample points, and unscaled, a coefficient that is 0 came out 1e-9
+    and matched no monomial. The guess is verified exactly afterwards."""
+    fits = []
+    for S in samples:
+        nk = np.linalg.norm(S[:, k])
+        ni = np.linalg.norm(S[:, kept], axis=0)
+        c = np.linalg.lstsq(S[:, kept] / ni, S[:, k] / nk, rcond=None)[0]
+        fits.append((c, ni, nk))
+    out: list[sp.Expr | None] = []
+    for j in range(len(kept)):
+        if all(abs(c[j]) < 1e-8 for c, _, _ in fits):
+            out.append(sp.Integer(0))
+        else:
+            out.append(_coefficient([float(c[j] * nk / ni[j]) for c, ni, nk in fits],
+                                    settings))
+    return out
 
 
 def _merge_dependent(cols: list[sp.Matrix], defs: list[sp.Expr], source: str,
@@ -274,8 +299,7 @@ def _merge_dependent(cols: list[sp.Matrix], defs: list[sp.Expr], source: str,
         if _rank(samples[0][:, trial]) == len(trial):
             kept.append(k)
             continue
-        coefs = [np.linalg.lstsq(S[:, kept], S[:, k], rcond=None)[0] for S in samples]
-        rat = [_coefficient([float(c[i]) for c in coefs], settings) for i in range(len(kept))]
+        rat = _combination(samples, kept, k, settings)
         res = (cols[k] - sum((r * cols[i] for r, i in zip(rat, kept, strict=True)),
                              sp.zeros(*cols[k].shape)) if None not in rat else None)
         if res is None or not zero_test(res).ok:

@@ -40,6 +40,10 @@ def skew_form(tr: Transformed) -> SkewForm:
     N = simp_matrix(M3dot - 2 * C3)
     sk = zero_test(N + N.T, domain=tr.chained.domain)
     sy = zero_test(M3 - M3.T)
+    if sk.ok:  # then N_ii = -N_ii: an entry too big for simp to reduce is still 0
+        N = N.copy()
+        for i in range(N.rows):
+            N[i, i] = 0
     checks = (Check("Mdot3 - 2 C3 skew-symmetric", sk.ok, sk.how, sk.offending),
               Check("M3 symmetric", sy.ok, sy.how, sy.offending))
     return SkewForm(transformed=tr, M3=M3, C3=C3, G3=G3, B3=B3, N=N, checks=checks)

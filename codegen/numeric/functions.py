@@ -1,7 +1,7 @@
 """Stage 7: the CasADi functions of a generated package, from a model and a control law.
 
 Nothing here knows the law: it runs the law's straight-line program (:class:`LawDesign`)
-through one memoised :class:`~codegen.numeric.translate.Translator`, integrates the closed
+through one memoised :class:`~codegen.symbolic.to_casadi.Translator`, integrates the closed
 loop with one RK4 (:mod:`codegen.numeric.closed_loop`) and names every input and output;
 the state layout x = [q, v, controller states…] comes from the law.
 """
@@ -17,7 +17,7 @@ import sympy as sp
 from codegen.laws.design import LawDesign, Let
 from codegen.numeric.catalogue import Block, Catalogue, Layout, StateLayout, step_names
 from codegen.numeric.closed_loop import closed_loop_steps
-from codegen.numeric.translate import Translator
+from codegen.symbolic.to_casadi import Translator
 
 
 @dataclass(frozen=True)

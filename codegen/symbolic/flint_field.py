@@ -39,30 +39,47 @@ import sympy as sp
 
 from codegen.symbolic.basic import TRIG, trig_atoms, trig_symbols
 
-__all__ = ["FlintTrig", "Frac", "exact_zeros", "field_for"]
+__all__ = ["ZERO_TEST_TERMS", "FlintTrig", "Frac", "TooBig", "exact_zeros", "field_for"]
 
 
-def field_for(exprs: Sequence[sp.Basic]) -> FlintTrig:
+#: numerator terms at which a zero test stops expanding (:func:`exact_zeros`): past it
+#: the normal form costs seconds to minutes (an entry of Mdot3 - 2 C3 of three trailers, 0
+#: in the end, took 29 s) and evaluation at random points certifies instead
+ZERO_TEST_TERMS = 40_000
+
+
+class TooBig(Exception):
+    """A numerator of the conversion would exceed the field's ``max_terms``."""
+
+
+def field_for(exprs: Sequence[sp.Basic], max_terms: int | None = None) -> FlintTrig:
     """The field of every free symbol of ``exprs``, the angles those inside sin, cos, ...;
     the symbols in a fixed order (by name), so that the same input gives the same work."""
     syms = sorted(set().union(*[sp.sympify(e).free_symbols for e in exprs]),
                   key=lambda x: (x.name, str(type(x))))
-    return FlintTrig(syms, trig_symbols(exprs))
+    return FlintTrig(syms, trig_symbols(exprs), max_terms=max_terms)
 
 
-def exact_zeros(exprs: Sequence[sp.Basic]) -> list[bool | None]:
+def exact_zeros(exprs: Sequence[sp.Basic], max_terms: int | None = ZERO_TEST_TERMS
+                ) -> list[bool | None]:
     """For each expression: True if it vanishes identically, False if not, None if it is
-    not rational in the symbols and sines and cosines of the angles (no exact answer here).
+    not rational in the symbols and sines and cosines of the angles, or if its conversion
+    needs polynomials of more than ``max_terms`` terms (no exact answer here).
 
     >>> import sympy as sp
     >>> a, b = sp.symbols("a b", real=True)
     >>> exact_zeros([sp.sin(a - b) - sp.sin(a)*sp.cos(b) + sp.cos(a)*sp.sin(b), a, sp.exp(a)])
     [True, False, None]
+    >>> exact_zeros([(1 + a + b)**40 - (1 + a)**40], max_terms=100)
+    [None]
     """
-    F = field_for(exprs)
+    F = field_for(exprs, max_terms)
     out: list[bool | None] = []
     for e in exprs:
-        el = F.el(e)
+        try:
+            el = F.el(e)
+        except TooBig:
+            el = None
         out.append(None if el is None else el.is_zero())
     return out
 
@@ -173,7 +190,10 @@ class FlintTrig:
     combinations of the angles (plus multiples of π/2): sqrt, exp, sin(x/2), ...
     """
 
-    def __init__(self, symbols: Sequence[sp.Symbol], angles: Sequence[sp.Symbol]):
+    def __init__(self, symbols: Sequence[sp.Symbol], angles: Sequence[sp.Symbol],
+                 max_terms: int | None = None):
+        #: :meth:`el` raises :class:`TooBig` past this many numerator terms (None: no limit)
+        self.max_terms = max_terms
         self.symbols = tuple(dict.fromkeys(symbols))
         self.angles = tuple(a for a in self.symbols if a in set(angles))
         k, na = len(self.symbols), len(self.angles)
@@ -234,7 +254,8 @@ class FlintTrig:
         return Frac(self, self._one * int(r.p), int(r.q), reduced=True)
 
     def el(self, e: sp.Basic) -> Frac | None:
-        """The element of a sympy expression, or None if it is not rational in t."""
+        """The element of a sympy expression, or None if it is not rational in the
+        symbols and sines and cosines; :class:`TooBig` past :attr:`max_terms`."""
         try:
             return self._el(sp.sympify(e))
         except _NotRational:
@@ -245,14 +266,27 @@ class FlintTrig:
         if hit is not False:
             if hit is None:
                 raise _NotRational
+            if hit is _TOO_BIG:
+                raise TooBig
             return hit
         try:
             out = self._convert(e)
         except _NotRational:
             self._cache[e] = None
             raise
+        except TooBig:
+            self._cache[e] = _TOO_BIG
+            raise
+        if self.max_terms is not None and len(out.num) > self.max_terms:
+            self._cache[e] = _TOO_BIG
+            raise TooBig
         self._cache[e] = out
         return out
+
+    def _product_fits(self, a: Frac, b: Frac) -> None:
+        """Refuse a product whose expansion alone would cost far more than the budget."""
+        if self.max_terms is not None and len(a.num) * len(b.num) > 500 * self.max_terms:
+            raise TooBig
 
     def _convert(self, e: sp.Basic) -> Frac:
         if e.is_Rational:
@@ -267,13 +301,18 @@ class FlintTrig:
         if e.is_Mul:
             out = self.one
             for a in e.args:
-                out = out * self._el(a)
+                x = self._el(a)
+                self._product_fits(out, x)
+                out = out * x
             return out
         if e.is_Pow:
             b, k = e.args
             if not k.is_Integer:
                 raise _NotRational
-            return self._el(b) ** int(k)
+            x = self._el(b)
+            if abs(int(k)) > 1:
+                self._product_fits(x, x)
+            return x ** int(k)
         if isinstance(e, TRIG):
             c, s = self._cis(e.args[0])
             return {sp.cos: lambda: c, sp.sin: lambda: s, sp.tan: lambda: s / c,
@@ -499,6 +538,9 @@ class FlintTrig:
 
 class _NotRational(Exception):
     pass
+
+
+_TOO_BIG = object()  # cache mark of a conversion past max_terms
 
 
 def _sum(items: list[Frac], zero: Frac) -> Frac:

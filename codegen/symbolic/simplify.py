@@ -53,11 +53,12 @@ def simp(e: sp.Expr) -> sp.Expr:
     if not e.has(*TRIG):
         return _simp_small(sp.cancel(e))
     ne = node_count(e)
-    predicted = _flint_terms(e)
+    predicted = _flint_terms(e, min(BLOWUP * ne, FLINT_TERMS))
     if predicted == 0:
         return sp.Integer(0)
-    if predicted is not None and predicted > min(BLOWUP * ne, FLINT_TERMS):
-        return e  # the normal form would be discarded as too big: do not build it
+    if predicted is _TOO_BIG or (predicted is not None and (
+            ne > SIMP_NODES or predicted > SIMP_TERMS)):
+        return e  # the normal form would be discarded, or cost more than it saves
     normal = trig_normal(e)
     if normal is not None and normal == 0:
         return sp.Integer(0)
@@ -72,20 +73,32 @@ def simp(e: sp.Expr) -> sp.Expr:
 
 #: simp keeps an expression whose FLINT normal form has more numerator terms than this
 FLINT_TERMS = 100_000
+#: simp keeps an expression of more nodes, or whose FLINT normal form has more numerator
+#: terms, than these: the sympy normal form of such entries took up to 81 s (an 18 925-node
+#: entry of Mdot3 - 2 C3 of three trailers, 88 720 terms). Compiled, the kept expression
+#: is a DAG whose shared parts CSE evaluates once.
+SIMP_NODES = 12_000
+SIMP_TERMS = 20_000
+
+_TOO_BIG = object()
 
 
-def _flint_terms(e: sp.Expr) -> int | None:
+def _flint_terms(e: sp.Expr, limit: int) -> int | None | object:
     """Terms of the numerator of e's FLINT normal form (0 iff e vanishes identically), a
     fast predictor of the size of :func:`trig_normal`'s result: at least one node per
-    term. None if e is not rational in sin, cos.
+    term. None if e is not rational in sin, cos; ``_TOO_BIG`` past ``limit`` terms (then
+    the conversion stops early).
 
     For three trailers an entry of M2 of 2006 nodes has 161 274 terms: the sympy normal
     form took 98 s to find that it is too big to keep (the bundled models stay below
     6 terms per node, so their results do not change).
     """
-    from codegen.symbolic.flint_field import field_for
+    from codegen.symbolic.flint_field import TooBig, field_for
 
-    el = field_for([e]).el(e)
+    try:
+        el = field_for([e], max_terms=limit).el(e)
+    except TooBig:
+        return _TOO_BIG
     return None if el is None else len(el.num)
 
 

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from codegen.symbolic import flint_field
 from codegen.symbolic.basic import free_symbols_sorted
+from codegen.symbolic.certify import CERT_POINTS, certified_zeros, describe
 from codegen.symbolic.flint_field import exact_zeros
 from codegen.symbolic.simplify import simp
 
@@ -65,32 +67,48 @@ def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: i
               simplify: bool = True) -> ZeroResult:
     """Is every entry of ``A`` identically zero?
 
-    Exact first: the tan-half rational normal form over FLINT
-    (:func:`~codegen.symbolic.flint_field.exact_zeros`), then simplification for what it
-    cannot represent; entries neither reduces are evaluated at :data:`N_POINTS` random
-    points inside the domain (relative tolerance 1e-9).
+    Exact first: the normal form modulo sin² + cos² − 1 over FLINT
+    (:func:`~codegen.symbolic.flint_field.exact_zeros`), while it stays below
+    :data:`~codegen.symbolic.flint_field.ZERO_TEST_TERMS` terms; bigger rational entries
+    are certified by exact evaluation at random points modulo random primes
+    (:func:`~codegen.symbolic.certify.certified_zeros`, its error bound in ``how``); what
+    neither represents (sqrt, exp, ...) is simplified, and what is left is evaluated at
+    :data:`N_POINTS` random points inside the domain (relative tolerance 1e-9).
     """
     M = sp.Matrix([A]) if not isinstance(A, sp.MatrixBase) else A
     left = []
     todo = [idx for idx in range(len(M)) if M[idx] != 0]
-    exact = dict(zip(todo, exact_zeros([M[i] for i in todo]), strict=True)) if todo else {}
+    exact = (dict(zip(todo, exact_zeros([M[i] for i in todo], flint_field.ZERO_TEST_TERMS),
+                      strict=True)) if todo else {})
+    big = [idx for idx in todo if exact[idx] is None]
+    cert, bound = certified_zeros([M[i] for i in big], seed=seed) if big else ([], 0.0)
+    cert_of = dict(zip(big, cert, strict=True))
+    used = {"exact": False, "cert": False, "simp": False}
     for idx in todo:
         e = M[idx]
+        i, j = divmod(idx, M.cols)
         if exact[idx] is not None:
             if not exact[idx]:
-                i, j = divmod(idx, M.cols)
                 return ZeroResult(False, _EXACT, f"entry [{i}, {j}] = {e}")
+            used["exact"] = True
+            continue
+        if cert_of[idx] is not None:
+            if not cert_of[idx]:  # non-zero at a point: certainly not identically zero
+                return ZeroResult(False, "exact evaluation modulo a prime at a random point",
+                                  f"entry [{i}, {j}] = {e}")
+            used["cert"] = True
             continue
         if simplify:
             e2 = simp(e)
             if e2 == 0:
+                used["simp"] = True
                 continue
             e = e2
         left.append((idx, e))
     if not left:
-        how = [h for h, used in ((_EXACT, any(v for v in exact.values())),
-                                 ("symbolic (simplification)",
-                                  any(v is None for v in exact.values()))) if used]
+        how = [h for h, u in ((_EXACT, used["exact"]),
+                              (describe(CERT_POINTS, bound), used["cert"]),
+                              ("symbolic (simplification)", used["simp"])) if u]
         return ZeroResult(True, " and ".join(how) or "exact (every entry is 0)")
     syms = free_symbols_sorted(*(e for _, e in left), *domain)
     pts = sample_points(syms, seed=seed, domain=domain)
