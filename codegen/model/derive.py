@@ -28,6 +28,7 @@ from codegen.model.skew import SkewForm, skew_form
 from codegen.model.transformed import Transformed, transform_dynamics
 from codegen.spec.reader import ModelSpec, load_model
 from codegen.symbolic import fixed_sympy_random, sample_points
+from codegen.symbolic.evaluate import values_at
 
 #: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
 #: says otherwise (the bundled models take a few seconds to about a minute)
@@ -273,20 +274,20 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
     vals = {s: v for s, v in spec.known}
     vals.update({p.symbol: p.true for p in spec.unknown})
     pts = sample_points(list(q), seed=21, domain=[d.subs(vals) for d in ch.domain])
-    M3 = sk.M3.subs(vals)
-    BB = (sk.B3 * sk.B3.T).subs(vals)
-    fM = sp.lambdify(q, M3, "numpy")
-    fB = sp.lambdify(q, BB, "numpy")
+    m = sk.M3.rows
+    M3 = sk.M3.xreplace({k: sp.Float(v) for k, v in vals.items()})
+    BB = (sk.B3 * sk.B3.T).xreplace({k: sp.Float(v) for k, v in vals.items()})
+    valM = values_at(list(M3), q, pts)  # CasADi: lambdify prints a big DAG as a tree
+    valB = values_at(list(BB), q, pts)
     out = []
     worst_m, worst_b = np.inf, np.inf
     bad_m = bad_b = ""
-    for p in pts:
-        args = [p[s] for s in q]
-        e = np.linalg.eigvalsh(np.array(fM(*args), dtype=float))
+    for k, p in enumerate(pts):
+        e = np.linalg.eigvalsh(valM[k].reshape(m, m))
         if e.min() < worst_m:
             worst_m = e.min()
             bad_m = ", ".join(f"{s}={p[s]:.3g}" for s in q)
-        b = np.array(fB(*args), dtype=float)
+        b = valB[k].reshape(m, m)
         # B3 B3^T is invertible iff the rows of B3 are independent: scale them to unit
         # length first (row i of B3 B3^T and column i by 1/|row_i|), else T2's scaling
         # near the domain boundary (1/cos^k next to cos^k: two trailers) makes cond()

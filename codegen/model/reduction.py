@@ -23,6 +23,7 @@ from codegen.symbolic import (
     trig_symbols,
     zero_test,
 )
+from codegen.symbolic.derivative import Differentiator
 
 
 @dataclass(frozen=True)
@@ -321,11 +322,12 @@ def null_space_basis(J: sp.Matrix, q: tuple[sp.Symbol, ...] | None = None,
 def time_derivative(A: sp.Matrix, q: tuple[sp.Symbol, ...], qdot: sp.Matrix) -> sp.Matrix:
     """Ȧ = Σ ∂A/∂q_i q̇_i for a matrix A(q)."""
     out = sp.zeros(*A.shape)
+    d = Differentiator()  # one memo: the entries share subexpressions
     for i, qi in enumerate(q):
         if qdot[i] != 0:
             # entry-wise: Matrix.diff goes through the array-derivative machinery (seconds
-            # for the two-trailer T2)
-            out += A.applyfunc(lambda e, qi=qi: sp.diff(e, qi)) * qdot[i]
+            # for the two-trailer T2); sympy.diff walks the tree (Mdot3 of four trailers)
+            out += A.applyfunc(lambda e, qi=qi: d(e, qi)) * qdot[i]
     return out
 
 

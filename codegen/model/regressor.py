@@ -105,7 +105,7 @@ def regressor(sk: SkewForm) -> Regressor:
     cols, defs = [], []
     for mo in keys:
         col = simp_matrix(monos[mo])
-        if all(e == 0 for e in col):
+        if all(e == 0 for e in col) or zero_test(col).ok:  # simp keeps big entries
             continue
         cols.append(col)
         defs.append(sp.Mul(*[s**e for s, e in zip(phys, mo, strict=True)]))

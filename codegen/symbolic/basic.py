@@ -2,7 +2,8 @@
 
 One home for each: :func:`sin_cos` (tan, cot, sec, csc in sin and cos), :func:`expand_multiples`
 (sin(k a), cos(k a) in sin a, cos a), :func:`trig_symbols` (the symbols inside trigonometric
-arguments), :func:`node_count`, :func:`free_symbols_sorted` and :func:`poly_coeffs`.
+arguments), :func:`dag_nodes` (the distinct subexpressions, for walks linear in the DAG),
+:func:`node_count`, :func:`free_symbols_sorted` and :func:`poly_coeffs`.
 """
 
 from __future__ import annotations
@@ -35,13 +36,43 @@ def expand_multiples(e: sp.Expr) -> sp.Expr:
     return e.replace(multiple, lambda x: sp.expand_trig(x))
 
 
+def dag_nodes(exprs: Iterable[sp.Basic], into_trig: bool = True) -> list[sp.Basic]:
+    """The distinct subexpressions of ``exprs``, each before the expressions that contain
+    it (a matrix counts as its entries). Linear in the size of the expression DAG, where
+    ``atoms``, ``free_symbols`` and ``preorder_traversal`` walk the tree: an entry of C2
+    of four trailers shares its subexpressions so much that sympy's walks visited 43
+    million nodes (three minutes) for a few thousand distinct ones. Without
+    ``into_trig`` the arguments of sin, cos, ... are not visited."""
+    seen: set = set()
+    out: list = []
+    stack: list = [(sp.sympify(e), False) for e in exprs]
+    stack.reverse()
+    while stack:
+        x, done = stack.pop()
+        if done:
+            out.append(x)
+            continue
+        if x in seen:
+            continue
+        seen.add(x)
+        stack.append((x, True))
+        if into_trig or not isinstance(x, TRIG):
+            stack.extend((a, False) for a in reversed(x.args))
+    return out
+
+
+def dag_symbols(exprs: Iterable[sp.Basic]) -> set[sp.Symbol]:
+    """The free symbols of ``exprs`` (:func:`dag_nodes`: linear in the DAG's size)."""
+    return {x for x in dag_nodes(exprs) if x.is_Symbol}
+
+
 def trig_symbols(exprs: Iterable[sp.Basic]) -> set[sp.Symbol]:
     """The symbols that appear in the argument of a trigonometric function (of any of
     ``exprs``; a matrix counts as its entries)."""
     out: set[sp.Symbol] = set()
-    for e in exprs:
-        for at in sp.sympify(e).atoms(*TRIG):
-            out |= at.args[0].free_symbols
+    for x in dag_nodes(exprs):
+        if isinstance(x, TRIG):
+            out |= x.args[0].free_symbols
     return out
 
 
@@ -66,12 +97,18 @@ def node_count(e: sp.Expr, limit: int | None = None) -> int:
     return n
 
 
+def short(e: sp.Basic, limit: int = 400) -> str:
+    """e as text, or a description of it when it has more than ``limit`` nodes (printing
+    a big DAG writes out its tree: megabytes in an error message)."""
+    if node_count(e, limit) <= limit:
+        return sp.sstr(e)
+    syms = ", ".join(s.name for s in free_symbols_sorted(e)[:12])
+    return f"<an expression of {len(dag_nodes([e]))} distinct subexpressions in {syms}>"
+
+
 def free_symbols_sorted(*exprs: sp.Basic) -> list[sp.Symbol]:
     """The free symbols of the expressions, sorted by name."""
-    syms: set[sp.Symbol] = set()
-    for e in exprs:
-        syms |= sp.sympify(e).free_symbols
-    return sorted(syms, key=lambda s: s.name)
+    return sorted(dag_symbols(exprs), key=lambda s: s.name)
 
 
 class _NotPolynomial(Exception):
@@ -92,9 +129,12 @@ def poly_coeffs(e: sp.Expr, gens: Sequence[sp.Symbol]) -> dict | None:
     zero = (0,) * n
     unit = {g: tuple(1 if j == i else 0 for j in range(n)) for i, g in enumerate(gens)}
     cache: dict = {}
+    has: dict = {}  # does x contain a generator (filled over the DAG, children first)
+    for x in dag_nodes([e]):
+        has[x] = x in gs or any(has[a] for a in x.args)
 
     def rec(x) -> dict:
-        if not (x.free_symbols & gs):
+        if not has[x]:
             return {zero: x}
         if x in cache:
             return cache[x]

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import sympy as sp
 
-from codegen.symbolic.basic import TRIG, trig_symbols
+from codegen.symbolic.basic import TRIG, dag_nodes, dag_symbols, trig_symbols
 
 __all__ = ["CERT_POINTS", "PRIME_BITS", "certified_zeros", "degree_bound", "describe"]
 
@@ -58,25 +58,6 @@ def describe(points: int, bound: float) -> str:
             f"would pass with probability < {bound:.0e} (Schwartz-Zippel)")
 
 
-def _postorder(e: sp.Basic) -> list[sp.Basic]:
-    """The distinct subexpressions of e, children before parents (no recursion)."""
-    seen: set = set()
-    out: list = []
-    stack: list = [(e, False)]
-    while stack:
-        x, done = stack.pop()
-        if done:
-            out.append(x)
-            continue
-        if x in seen:
-            continue
-        seen.add(x)
-        stack.append((x, True))
-        if not isinstance(x, TRIG):
-            stack.extend((a, False) for a in x.args)
-    return out
-
-
 def _angle_terms(arg: sp.Expr, angles: set) -> list[tuple[sp.Basic, int]]:
     """arg as [(angle or pi, integer multiple; pi in half-integer multiples as 2k)]."""
     out = []
@@ -97,7 +78,7 @@ def degree_bound(e: sp.Basic, angles: set | None = None) -> int:
     angles = set(trig_symbols([e])) if angles is None else angles
     deg: dict = {}
     try:
-        for x in _postorder(e):
+        for x in dag_nodes([e], into_trig=False):
             deg[x] = _deg(x, deg, angles)
     except _Unsupported:
         raise ValueError(f"not rational in the symbols and sines, cosines: {e}") from None
@@ -205,7 +186,7 @@ def certified_zeros(exprs: Sequence[sp.Basic], seed: int = 0, points: int = CERT
     exprs = [sp.sympify(e) for e in exprs]
     angles = trig_symbols(exprs)
     aset = set(angles)
-    symbols = sorted(set().union(*[e.free_symbols for e in exprs]), key=lambda s: s.name)
+    symbols = sorted(dag_symbols(exprs), key=lambda s: s.name)
     rng = random.Random(seed)
     out: list[bool | None] = []
     bound = 0.0
@@ -215,7 +196,7 @@ def certified_zeros(exprs: Sequence[sp.Basic], seed: int = 0, points: int = CERT
         except ValueError:
             out.append(None)
             continue
-        order = _postorder(e)
+        order = dag_nodes([e], into_trig=False)
         zero = True
         for _ in range(points):
             if not _zero_at_random_point(e, order, symbols, angles, rng):

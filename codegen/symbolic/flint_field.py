@@ -37,9 +37,9 @@ import flint
 import numpy as np
 import sympy as sp
 
-from codegen.symbolic.basic import TRIG, trig_atoms, trig_symbols
+from codegen.symbolic.basic import TRIG, dag_symbols, trig_atoms, trig_symbols
 
-__all__ = ["ZERO_TEST_TERMS", "FlintTrig", "Frac", "TooBig", "exact_zeros", "field_for"]
+__all__ = ["ZERO_TEST_TERMS", "FlintTrig", "Frac", "TooBig", "exact_zero", "exact_zeros", "field_for"]
 
 
 #: numerator terms at which a zero test stops expanding (:func:`exact_zeros`): past it
@@ -55,7 +55,7 @@ class TooBig(Exception):
 def field_for(exprs: Sequence[sp.Basic], max_terms: int | None = None) -> FlintTrig:
     """The field of every free symbol of ``exprs``, the angles those inside sin, cos, ...;
     the symbols in a fixed order (by name), so that the same input gives the same work."""
-    syms = sorted(set().union(*[sp.sympify(e).free_symbols for e in exprs]),
+    syms = sorted(dag_symbols(exprs),
                   key=lambda x: (x.name, str(type(x))))
     return FlintTrig(syms, trig_symbols(exprs), max_terms=max_terms)
 
@@ -74,14 +74,17 @@ def exact_zeros(exprs: Sequence[sp.Basic], max_terms: int | None = ZERO_TEST_TER
     [None]
     """
     F = field_for(exprs, max_terms)
-    out: list[bool | None] = []
-    for e in exprs:
-        try:
-            el = F.el(e)
-        except TooBig:
-            el = None
-        out.append(None if el is None else el.is_zero())
-    return out
+    return [exact_zero(F, e) for e in exprs]
+
+
+def exact_zero(F: FlintTrig, e: sp.Basic) -> bool | None:
+    """Whether e vanishes identically, by its element of F; None if it has none (not
+    rational in sin, cos, or past the field's ``max_terms``)."""
+    try:
+        el = F.el(e)
+    except TooBig:
+        return None
+    return None if el is None else el.is_zero()
 
 
 class Frac:

@@ -50,14 +50,15 @@ def simp(e: sp.Expr) -> sp.Expr:
     e = sp.sympify(e)
     if e.is_number or e.is_Symbol:
         return e
+    ne = node_count(e, SIMP_NODES)
+    if ne > SIMP_NODES:
+        return e  # its normal form costs more than it saves (zero tests are separate)
     if not e.has(*TRIG):
         return _simp_small(sp.cancel(e))
-    ne = node_count(e)
-    predicted = _flint_terms(e, min(BLOWUP * ne, FLINT_TERMS))
+    predicted = _flint_terms(e, min(BLOWUP * ne, SIMP_TERMS))
     if predicted == 0:
         return sp.Integer(0)
-    if predicted is _TOO_BIG or (predicted is not None and (
-            ne > SIMP_NODES or predicted > SIMP_TERMS)):
+    if predicted is _TOO_BIG:
         return e  # the normal form would be discarded, or cost more than it saves
     normal = trig_normal(e)
     if normal is not None and normal == 0:
@@ -71,12 +72,11 @@ def simp(e: sp.Expr) -> sp.Expr:
     return normal
 
 
-#: simp keeps an expression whose FLINT normal form has more numerator terms than this
-FLINT_TERMS = 100_000
 #: simp keeps an expression of more nodes, or whose FLINT normal form has more numerator
 #: terms, than these: the sympy normal form of such entries took up to 81 s (an 18 925-node
 #: entry of Mdot3 - 2 C3 of three trailers, 88 720 terms). Compiled, the kept expression
-#: is a DAG whose shared parts CSE evaluates once.
+#: is a DAG whose shared parts CSE evaluates once. An entry that is 0 but too big for simp
+#: stays as it is: the stages that must know (a zero regressor column) ask zero_test.
 SIMP_NODES = 12_000
 SIMP_TERMS = 20_000
 

@@ -14,9 +14,8 @@ import numpy as np
 import sympy as sp
 
 from codegen.symbolic import flint_field
-from codegen.symbolic.basic import free_symbols_sorted
+from codegen.symbolic.basic import free_symbols_sorted, short
 from codegen.symbolic.certify import CERT_POINTS, certified_zeros, describe
-from codegen.symbolic.flint_field import exact_zeros
 from codegen.symbolic.simplify import simp
 
 _EXACT = "symbolic, exact (normal form modulo sin^2 + cos^2 - 1, FLINT)"
@@ -78,25 +77,26 @@ def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: i
     M = sp.Matrix([A]) if not isinstance(A, sp.MatrixBase) else A
     left = []
     todo = [idx for idx in range(len(M)) if M[idx] != 0]
-    exact = (dict(zip(todo, exact_zeros([M[i] for i in todo], flint_field.ZERO_TEST_TERMS),
-                      strict=True)) if todo else {})
-    big = [idx for idx in todo if exact[idx] is None]
-    cert, bound = certified_zeros([M[i] for i in big], seed=seed) if big else ([], 0.0)
-    cert_of = dict(zip(big, cert, strict=True))
+    # entry by entry, so that a non-zero entry ends the test before the others convert
+    F = flint_field.field_for([M[i] for i in todo], flint_field.ZERO_TEST_TERMS)
     used = {"exact": False, "cert": False, "simp": False}
+    bound = 0.0
     for idx in todo:
         e = M[idx]
         i, j = divmod(idx, M.cols)
-        if exact[idx] is not None:
-            if not exact[idx]:
-                return ZeroResult(False, _EXACT, f"entry [{i}, {j}] = {e}")
+        exact = flint_field.exact_zero(F, e)
+        if exact is not None:
+            if not exact:
+                return ZeroResult(False, _EXACT, f"entry [{i}, {j}] = {short(e)}")
             used["exact"] = True
             continue
-        if cert_of[idx] is not None:
-            if not cert_of[idx]:  # non-zero at a point: certainly not identically zero
+        (cert,), b = certified_zeros([e], seed=seed + idx)
+        if cert is not None:
+            if not cert:  # non-zero at a point: certainly not identically zero
                 return ZeroResult(False, "exact evaluation modulo a prime at a random point",
-                                  f"entry [{i}, {j}] = {e}")
+                                  f"entry [{i}, {j}] = {short(e)}")
             used["cert"] = True
+            bound = max(bound, b)
             continue
         if simplify:
             e2 = simp(e)
@@ -122,5 +122,5 @@ def zero_test(A: sp.Matrix | sp.Expr, *, domain: Sequence[sp.Expr] = (), seed: i
             scale = max(1.0, abs(complex(scale_f(*args))))
             if not np.isfinite(val) or abs(val) > 1e-9 * scale:
                 i, j = divmod(idx, M.cols)
-                return ZeroResult(False, "numeric", f"entry [{i}, {j}] = {e}")
+                return ZeroResult(False, "numeric", f"entry [{i}, {j}] = {short(e)}")
     return ZeroResult(True, f"numeric at {len(pts)} random points")
