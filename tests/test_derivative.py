@@ -15,7 +15,7 @@ def test_equals_sympy_diff_exactly():
     d = Differentiator()
     for e in exprs:
         for v in (x, y, a):
-            diff = sp.expand(d(e, v) - sp.diff(e, v))
+            diff = sp.powsimp(sp.expand(d(e, v) - sp.diff(e, v)))
             assert diff == 0 or exact_zeros([diff]) == [True], (e, v)
 
 
