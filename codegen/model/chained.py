@@ -35,7 +35,7 @@ from codegen.symbolic import (
     zero_test,
 )
 from codegen.symbolic.factoring import expr_factor_list
-from codegen.symbolic.flint_field import field_for
+from codegen.symbolic.flint_field import ZERO_TEST_TERMS, TooBig, field_for
 
 
 @dataclass(frozen=True)
@@ -115,21 +115,28 @@ def find_target(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol,
 
 def _eliminate(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, ...]
                ) -> dict | None:
-    """Solve T1(q) = 0 by elimination (see :func:`find_target`), or None."""
+    """Solve T1(q) = 0 by elimination (see :func:`find_target`), or None.
+
+    Which unknowns an equation depends on, and whether it is linear in one, is decided
+    exactly over FLINT (:class:`_Dependence`) where T1 is rational in sin, cos; only the
+    solved equation is normalised in sympy (normalising every equation in every round took
+    70 s for four trailers)."""
+    dep = _Dependence(X, q)
     eqs = list(X)
     unknown = list(q)
     sol: dict = {}
     while unknown:
-        eqs = [e for e in (exact_normal(e.subs(sol)) for e in eqs) if e != 0]
-        if any(e.is_number for e in eqs):
+        eqs = [e for e in (dep.reduce(e.subs(sol)) for e in eqs) if e != 0]
+        if any(dep.is_constant(e, unknown) for e in eqs):
             return None  # a contradiction: a non-zero constant must vanish
         hit = None
         for e in eqs:
-            present = [u for u in unknown if e.has(u)]
+            present = [u for u in unknown if dep.depends(e, u)]
             if len(present) == 1:
-                c = exact_normal(sp.diff(e, present[0]))
-                if c != 0 and not c.has(present[0]):
-                    hit = (present[0], exact_normal(-(e - c * present[0]) / c))
+                u = present[0]
+                if dep.linear(e, u):
+                    c = exact_normal(sp.diff(e, u))
+                    hit = (u, exact_normal(-(exact_normal(e) - c * u) / c))
                     break
         if hit is None:
             a = next((u for u in unknown if u in angles), None)
@@ -140,6 +147,46 @@ def _eliminate(X: sp.Matrix, q: tuple[sp.Symbol, ...], angles: tuple[sp.Symbol, 
         sol[hit[0]] = hit[1]
         unknown.remove(hit[0])
     return {s: exact_normal(sol[s]) for s in q}
+
+
+class _Dependence:
+    """Exact dependence questions about expressions in q, over FLINT when they are
+    rational in sin, cos (and small enough), else on sympy's normal form."""
+
+    def __init__(self, X: sp.Matrix, q: tuple[sp.Symbol, ...]):
+        self.F = field_for(list(X) + list(q), ZERO_TEST_TERMS)
+
+    def _el(self, e: sp.Expr):
+        try:
+            return self.F.el(e)
+        except TooBig:
+            return None
+
+    def reduce(self, e: sp.Expr) -> sp.Expr:
+        """0 if e vanishes identically; e itself when FLINT represents it, else its sympy
+        normal form (on which the other questions are then read off)."""
+        el = self._el(e)
+        if el is None:
+            return exact_normal(e)
+        return sp.Integer(0) if el.is_zero() else e
+
+    def depends(self, e: sp.Expr, u: sp.Symbol) -> bool:
+        el = self._el(e)
+        if el is None:
+            return e.has(u)
+        return u in self.F.symbols and not self.F.diff(el, u).is_zero()
+
+    def is_constant(self, e: sp.Expr, unknown: list) -> bool:
+        return not any(self.depends(e, u) for u in unknown)
+
+    def linear(self, e: sp.Expr, u: sp.Symbol) -> bool:
+        """e = c u + r with c != 0 free of u (and of nothing else asked here)."""
+        el = self._el(e)
+        if el is None:
+            c = exact_normal(sp.diff(e, u))
+            return c != 0 and not c.has(u)
+        c = self.F.diff(el, u)
+        return not c.is_zero() and self.F.diff(c, u).is_zero()
 
 
 def target_check(red: Reduced, X: sp.Matrix, domain: list[sp.Expr]

@@ -15,11 +15,14 @@ from collections.abc import Sequence
 
 import sympy as sp
 
+from codegen.symbolic.derivative import Differentiator
+
 
 def lie_derivative(h: sp.Expr, f: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Expr:
     """Lie derivative L_f h = dh·f = Σ_i (∂h/∂q_i) f_i (used in (10) and in T2)."""
     h = sp.sympify(h)
-    return sp.Add(*[sp.diff(h, qi) * f[i] for i, qi in enumerate(q) if f[i] != 0])
+    d = Differentiator()  # sympy.diff walks shared subexpressions again (four trailers)
+    return sp.Add(*[d(h, qi) * f[i] for i, qi in enumerate(q) if f[i] != 0])
 
 
 def lie_bracket(f: sp.Matrix, g: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Matrix:
