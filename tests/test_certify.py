@@ -57,3 +57,18 @@ def test_zero_test_certifies_what_the_exact_form_gives_up_on(monkeypatch):
     assert not bad.ok and "modulo a prime" in bad.how and "[0, 0]" in bad.offending
     monkeypatch.setattr(flint_field, "ZERO_TEST_TERMS", 10**6)
     assert "certified" not in zero_test(sp.Matrix([big - same])).how
+
+
+def test_deep_dags_are_certified_without_expanding_their_trees():
+    # 2^20 leaves as a tree, 40-odd distinct nodes: walks over the tree (sympy's atoms,
+    # free_symbols, lambdify) or its expansion would not finish
+    e1, e2 = x, x * (s(a) ** 2 + c(a) ** 2)
+    for _ in range(20):
+        e1, e2 = e1 * e1 + e1, e2 * e2 + e2
+    res = zero_test(sp.Matrix([e1 - e2]))
+    assert res.ok and "certified" in res.how
+    assert not zero_test(sp.Matrix([e1 - e2 + s(a) ** 3 / 10**30])).ok
+    from codegen.symbolic import simp
+    from codegen.symbolic.basic import short
+
+    assert simp(e1) is e1 and short(e1).startswith("<an expression of")

@@ -28,6 +28,7 @@ from codegen.model.skew import SkewForm, skew_form
 from codegen.model.transformed import Transformed, transform_dynamics
 from codegen.spec.reader import ModelSpec, load_model
 from codegen.symbolic import fixed_sympy_random, sample_points
+from codegen.symbolic.basic import short
 from codegen.symbolic.evaluate import values_at
 
 #: seconds a whole derivation may take unless ``time_limit`` or :func:`default_time_limit`
@@ -316,6 +317,6 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
     out.append(Check("B3 B3^T invertible", worst_b > 1e-12,
                      "exact (B3 = T2^T B1, T2 invertible on the domain, rank B1 = m off its "
                      f"exact set); numeric at {len(pts)} random points",
-                     (f"singular at {bad_b}: B3 = {sp.sstr(sk.B3)}" if worst_b <= 1e-12 else
+                     (f"singular at {bad_b}: B3 = {short(sk.B3)}" if worst_b <= 1e-12 else
                       f"singular where {b1.describe()} (rank B1 < m)" if b1.pieces else "")))
     return tuple(out)

@@ -26,6 +26,7 @@ from codegen.symbolic import (
     simp_matrix,
     zero_test,
 )
+from codegen.symbolic.basic import short
 from codegen.symbolic.evaluate import values_at
 
 
@@ -94,7 +95,7 @@ def regressor(sk: SkewForm) -> Regressor:
         if poly is None or any(c.has(*phys) for c in poly.coeffs()):
             raise PropertyError(
                 spec.source, "linear in parameters",
-                f"component {i + 1} of M3 xi' + C3 xi + G3 = {sp.sstr(simp(Y[i]))} is not a "
+                f"component {i + 1} of M3 xi' + C3 xi + G3 = {short(simp(Y[i]))} is not a "
                 "polynomial in the unknown parameters " + ", ".join(map(str, phys))
                 + ": lumping into base parameters cannot fix this", key="parameters.unknown")
         for monom, coeff in poly.terms():
