@@ -79,3 +79,25 @@ def test_rank_is_relative_and_scale_free():
     w = rng.uniform(-1, 1, 24)
     assert _rank(np.column_stack([v, 1e-6 * w])) == 2  # kg next to g m²: still rank 2
     assert _rank(np.column_stack([v, 0 * w])) == 1  # a zero column
+
+
+def test_merge_coefficients_of_columns_of_very_different_scales():
+    """Four trailers: a column depends on two of three earlier ones whose samples differ by
+    orders of magnitude; unscaled least squares gave the third a coefficient of about
+    1e-9, which matched no monomial, and the merge was refused."""
+    import numpy as np
+    import sympy as sp
+
+    from codegen.model.regressor import _combination, _known_settings
+
+    d = sp.Symbol("d", positive=True)
+    settings = _known_settings({d: 0.7})
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(40, 3)) * np.array([1e6, 1.0, 10.0])
+    samples = []
+    for kv in settings:
+        dv = kv[d]
+        k = base[:, 0] / dv**2 - 3 * base[:, 2]  # col_k = col_0 / d^2 - 3 col_2
+        k = k * (1 + 1e-15 * rng.normal(size=k.shape))  # rounding of the sampled columns
+        samples.append(np.column_stack([base, k]))
+    assert _combination(samples, [0, 1, 2], 3, settings) == [d**-2, 0, -3]
