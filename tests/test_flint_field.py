@@ -96,6 +96,18 @@ def test_trailer_jacobian_determinant_is_a_product_of_cosines():
     assert all(F.diff(ratio, qi).is_zero() for qi in red.q)
 
 
+def test_relative_angles_give_the_same_factored_determinant():
+    """The relative-angle route of jacobian_det (five trailers need it: in absolute angles
+    the numerator is one irreducible 231-term polynomial) maps its atoms back exactly."""
+    from codegen.model.chained import _factored_det, construct_from_h
+
+    spec = load_model("trailers:3")
+    red = reduce_dynamics(spec)
+    X, _, _ = construct_from_h(red, spec.chained.h1, spec.chained.h2)
+    rel = _factored_det(X, red.q, True)
+    assert rel is not None and rel == _factored_det(X, red.q, False)
+
+
 def test_zero_test_says_how():
     assert zero_test(sp.Matrix([sp.sin(a) ** 2 + sp.cos(a) ** 2 - 1])).how.startswith(
         "symbolic, exact (normal form modulo sin^2 + cos^2 - 1, FLINT)")

@@ -31,6 +31,7 @@ from codegen.symbolic import (
     simp,
     simp_matrix,
     trig_normal,
+    trig_symbols,
     vanishes_at,
     zero_test,
 )
@@ -360,23 +361,53 @@ def jacobian_det(X: sp.Matrix, q: tuple[sp.Symbol, ...]) -> sp.Expr:
     (:class:`~codegen.symbolic.flint_field.FlintTrig`) when T1 is rational in sin, cos of
     the angles, else by sympy (Berkowitz, then :func:`simp`). Only where it vanishes
     matters (the domain), and 0 means T1 is not a change of coordinates.
+
+    The FLINT determinant is factored in the angles of q and, failing that, in relative
+    angles φ_i = a_i − a_{i+1} (the last angle kept): Z[sin, cos]/(sin² + cos² − 1) does
+    not factor uniquely, and five trailers' numerator is one irreducible 231-term
+    polynomial in the angles of q but a product of powers of cos φ_i in the relative ones
+    (where the sympy route took over 20 minutes).
     """
     F = field_for(list(X) + list(q))
-    rows = [F.el(x) for x in X]
-    if any(r is None for r in rows):
+    if any(F.el(x) is None for x in X):
         return simp(X.jacobian(q).det(method="berkowitz"))
-    det = F.det([[F.diff(r, qi) for qi in q] for r in rows])
+    for relative in (False, True):
+        out = _factored_det(X, q, relative)
+        if out is not None:
+            return out
+    # a factor mixing angles and other coordinates ((x sin a - y cos a)^2): the sympy
+    # route writes it as a power of a smaller factor, which the domain shows
+    return simp(X.jacobian(q).det(method="berkowitz"))
+
+
+def _factored_det(X: sp.Matrix, q: tuple[sp.Symbol, ...], relative: bool) -> sp.Expr | None:
+    """det(∂X/∂q) as a product of trigonometric atoms and polynomials free of the angles,
+    over FLINT in the angles of q or (``relative``) in relative angles; None if a factor is
+    neither. The change to relative angles is unimodular with determinant 1."""
+    angles = [s for s in q if s in trig_symbols(list(X))]
+    back: dict = {}
+    qs = list(q)
+    if relative:
+        if len(angles) < 2:
+            return None
+        phi = [sp.Dummy(f"phi{i}", real=True) for i in range(len(angles))]
+        sub = {a: sp.Add(*phi[i:]) for i, a in enumerate(angles)}
+        back = {p: angles[i] - angles[i + 1] for i, p in enumerate(phi[:-1])}
+        back[phi[-1]] = angles[-1]
+        X = X.xreplace(sub)
+        qs = [phi[angles.index(s)] if s in sub else s for s in q]
+    F = field_for(list(X) + qs)
+    rows = [F.el(x) for x in X]
+    det = F.det([[F.diff(r, qi) for qi in qs] for r in rows])
     if det.is_zero():
         return sp.Integer(0)
     factors = F.trig_factors(det)
     atoms = {a for a, _ in F.atoms()}
     if factors is None or any(b not in atoms and b.has(*F.angles) for b, _ in factors):
-        # a factor mixing angles and other coordinates ((x sin a - y cos a)^2): the sympy
-        # route writes it as a power of a smaller factor, which the domain shows
-        return simp(X.jacobian(q).det(method="berkowitz"))
+        return None
     out = sp.Integer(1)
     for b, e in factors:
-        out *= b**e
+        out *= b.xreplace(back) ** e
     return out
 
 
