@@ -277,9 +277,9 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
     pts = sample_points(list(q), seed=21, domain=[d.subs(vals) for d in ch.domain])
     m = sk.M3.rows
     M3 = sk.M3.xreplace({k: sp.Float(v) for k, v in vals.items()})
-    BB = (sk.B3 * sk.B3.T).xreplace({k: sp.Float(v) for k, v in vals.items()})
+    B3 = sk.B3.xreplace({k: sp.Float(v) for k, v in vals.items()})
     valM = values_at(list(M3), q, pts)  # CasADi: lambdify prints a big DAG as a tree
-    valB = values_at(list(BB), q, pts)
+    valB = values_at(list(B3), q, pts)
     out = []
     worst_m, worst_b = np.inf, np.inf
     bad_m = bad_b = ""
@@ -288,16 +288,16 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
         if e.min() < worst_m:
             worst_m = e.min()
             bad_m = ", ".join(f"{s}={p[s]:.3g}" for s in q)
-        b = valB[k].reshape(m, m)
-        # B3 B3^T is invertible iff the rows of B3 are independent: scale them to unit
-        # length first (row i of B3 B3^T and column i by 1/|row_i|), else T2's scaling
-        # near the domain boundary (1/cos^k next to cos^k: two trailers) makes cond()
-        # of a perfectly invertible matrix overflow the 1e-12 test
-        dn = np.sqrt(np.abs(np.diag(b)))
-        if np.all(dn > 0) and np.all(np.isfinite(dn)):
-            b = b / np.outer(dn, dn)
-        c = np.linalg.cond(b)
-        inv_c = 1 / c if np.isfinite(c) else 0.0
+        # B3 B3^T is invertible iff the rows of B3 are independent: their singular values,
+        # the rows scaled to unit length first. Forming B3 B3^T squares the condition
+        # number: with T2's scaling near the domain boundary (1/cos^k next to cos^k, up to
+        # k = 27 for five trailers) a perfectly invertible B3 B3^T overflowed the test
+        b = valB[k].reshape(m, B3.cols)
+        rn = np.linalg.norm(b, axis=1)
+        if np.all(rn > 0) and np.all(np.isfinite(rn)):
+            b = b / rn[:, None]
+        sv = np.linalg.svd(b, compute_uv=False) if np.all(np.isfinite(b)) else np.zeros(1)
+        inv_c = float(sv[-1] / sv[0]) ** 2 if sv[0] > 0 else 0.0  # 1 / cond(B3 B3^T)
         if inv_c < worst_b:
             worst_b = inv_c
             bad_b = ", ".join(f"{s}={p[s]:.3g}" for s in q)
