@@ -276,10 +276,13 @@ def _final_checks(spec: ModelSpec, ch: ChainedForm, sk: SkewForm) -> tuple[Check
     vals.update({p.symbol: p.true for p in spec.unknown})
     pts = sample_points(list(q), seed=21, domain=[d.subs(vals) for d in ch.domain])
     m = sk.M3.rows
-    M3 = sk.M3.xreplace({k: sp.Float(v) for k, v in vals.items()})
-    B3 = sk.B3.xreplace({k: sp.Float(v) for k, v in vals.items()})
-    valM = values_at(list(M3), q, pts)  # CasADi: lambdify prints a big DAG as a tree
-    valB = values_at(list(B3), q, pts)
+    # the parameters as inputs, not substituted: xreplace, like lambdify's printing, walks
+    # a big DAG as a tree (27 s for four trailers)
+    args = list(q) + sorted(vals, key=lambda s: s.name)
+    at = [{**vals, **p} for p in pts]
+    B3 = sk.B3
+    valM = values_at(list(sk.M3), args, at)
+    valB = values_at(list(B3), args, at)
     out = []
     worst_m, worst_b = np.inf, np.inf
     bad_m = bad_b = ""
