@@ -93,17 +93,12 @@ class Translator:
             return fn(self(e.args[0]))
         if isinstance(e, sp.atan2):
             return ca.atan2(self(e.args[0]), self(e.args[1]))
-        if isinstance(e, sp.Max):
+        if isinstance(e, sp.Max | sp.Min):
+            pick = ca.fmax if isinstance(e, sp.Max) else ca.fmin
             args = [self(a) for a in e.args]
             out = args[0]
             for a in args[1:]:
-                out = ca.fmax(out, a)
-            return out
-        if isinstance(e, sp.Min):
-            args = [self(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ca.fmin(out, a)
+                out = pick(out, a)
             return out
         if isinstance(e, sp.Piecewise):
             out = None
