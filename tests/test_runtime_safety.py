@@ -100,7 +100,7 @@ def test_assigned_p_is_checked_and_a_refusal_keeps_the_old_values(pkg):
     with pytest.raises(ValueError, match=r"^unicycle: parameter c: c = 0.1 must exceed "
                                          r"tau_max = 0.15"):
         ctl.p = {"c": 0.1}
-    with pytest.raises(ValueError, match="p must have 16 entries"):
+    with pytest.raises(ValueError, match="p must have 19 entries"):
         ctl.p = np.ones(3)
     np.testing.assert_array_equal(ctl.p, before)
     # a dict starts from the defaults, like params()
@@ -149,7 +149,8 @@ def test_non_finite_step_is_refused_and_the_state_kept(pkg, case):
 
 def test_compiled_step_status_codes(pkg):
     f = pkg.functions["step"]
-    assert f.name_out() == ["tau", "theta_hat_next", "e_w_next", "status"]
+    assert f.name_out() == ["tau", "theta_hat_next", "e_w_next", "status", "Z", "u_d", "s",
+                            "V2", "saturated"]
     th, ew, p = pkg.THETA_HAT0, np.zeros(2), pkg.P_DEFAULT
 
     def status(t=0.0, q=Q, v=V, dt=DT):

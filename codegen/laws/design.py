@@ -14,11 +14,15 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import sympy as sp
 
 from codegen.model.derive import Derivation
 from codegen.model.reduction import Check
+
+if TYPE_CHECKING:
+    from codegen.laws.goal import GoalFrame
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,12 @@ class LawDesign:
     smoothing: Callable[[LawDesign], LawDesign] | None = None
     #: the law's own pieces, for display and tests (the paper law: a ``ControlLaw``)
     detail: object = None
+    #: the goal frame (:mod:`codegen.laws.goal`): the program sees q in the frame of the
+    #: goal pose in p; None for a spec without planar symmetry (the program sees q)
+    goal: GoalFrame | None = None
+    #: the entries of p that bound |τ_i| (``[controller] tau_limit``): τ is clipped and the
+    #: controller states are frozen while it is (empty: no limit)
+    tau_limit: tuple[sp.Symbol, ...] = ()
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

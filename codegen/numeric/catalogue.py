@@ -9,7 +9,8 @@ block name through :class:`Layout` or the ``"state_layout"`` entry of ``metadata
 Conventions every backend relies on:
 
 - ``step``: inputs ``t, q, v, <controller states>, p, dt``; outputs ``tau``, then
-  ``<state>_next`` for each controller state, then ``status``.
+  ``<state>_next`` for each controller state, then ``status``, then the monitored
+  :data:`MONITORED` values of the same evaluation (Z, u_d, s, V2, saturated).
 - ``sim_step`` / ``sim_step_sampled``: ``(x, t, w, theta, p, h) -> (x_next, y)``; the
   ``sim_chunk*`` variants take t as 1 × K and w as m × K and return K columns.
 
@@ -129,10 +130,16 @@ class Catalogue:
         return f.name_in(), f.name_out()
 
 
+#: outputs of ``step`` after ``status``: chained coordinates, desired and sliding variables,
+#: the kinematic part V2 (35) of the Lyapunov function, and 1 when τ was saturated
+MONITORED = ("Z", "u_d", "s", "V2", "saturated")
+
+
 def step_names(controller: Sequence[str]) -> tuple[list[str], list[str]]:
     """The argument order of the fused controller ``step`` for these controller states."""
     return (["t", "q", "v", *controller, "p", "dt"],
-            ["tau", *[f"{s}_next" for s in controller], "status"])
+            ["tau", *[f"{s}_next" for s in controller], "status", *MONITORED])
 
 
-__all__ = ["Block", "Catalogue", "Layout", "StateLayout", "port_sizes", "step_names"]
+__all__ = ["MONITORED", "Block", "Catalogue", "Layout", "StateLayout", "port_sizes",
+           "step_names"]

@@ -31,6 +31,8 @@ def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
                       function: Callable[..., ca.Function]) -> tuple[ca.Function, ca.Function]:
     """``sim_step`` (τ continuous in the RK4 stages) and ``sim_step_sampled`` (τ held over
     the step like a digital controller, the controller states advanced by Euler)."""
+    from codegen.numeric.functions import frame_q
+
     d = des.derivation
     x = ca.SX.sym("x", layout.x.size)
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
@@ -45,7 +47,8 @@ def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
         parts = layout.x.split(xx)
         c = controller(des, tt, parts["q"], parts["v"], parts, P,
                        theta if tau is None else None)
-        dist = ca.mtimes(T2inv(parts["q"], P).T, w)  # τ_d1 = T2⁻ᵀ τ_d3
+        # τ_d1 = T2⁻ᵀ τ_d3, with T2 of the law's (goal) frame
+        dist = ca.mtimes(T2inv(frame_q(des, parts["q"], P), P).T, w)
         qd, vd = plant(des, parts["q"], parts["v"], c["tau"] if tau is None else tau, dist,
                        theta, P)
         return ca.vertcat(qd, vd, *[c[f"{n}_dot"] for n in names]), c

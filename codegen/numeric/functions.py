@@ -15,7 +15,14 @@ import casadi as ca
 import sympy as sp
 
 from codegen.laws.design import LawDesign, Let
-from codegen.numeric.catalogue import Block, Catalogue, Layout, StateLayout, step_names
+from codegen.numeric.catalogue import (
+    MONITORED,
+    Block,
+    Catalogue,
+    Layout,
+    StateLayout,
+    step_names,
+)
 from codegen.numeric.closed_loop import closed_loop_steps
 from codegen.symbolic.to_casadi import Translator
 
@@ -80,18 +87,45 @@ def translator(des: LawDesign, q: ca.SX, v: ca.SX, p: ca.SX, theta: ca.SX | None
     return Translator(table)
 
 
+def frame_q(des: LawDesign, q: ca.SX, p: ca.SX) -> ca.SX:
+    """The q the law's program sees: q in the frame of the goal pose in p
+    (:mod:`codegen.laws.goal`), or q itself for a spec without planar symmetry."""
+    if des.goal is None:
+        return q
+    tr = translator(des, q, ca.SX.sym("_v", len(des.derivation.v)), p)
+    return ca.vertcat(*[tr(e) for e in des.goal.frame])
+
+
 def controller(des: LawDesign, t: ca.SX, q: ca.SX, v: ca.SX, states: Mapping[str, ca.SX],
                p: ca.SX, theta: ca.SX | None = None) -> dict[str, ca.SX]:
     """The law's outputs at measured (t, q, v); with θ also its monitor (V)."""
-    tr = translator(des, q, v, p, theta)
+    tr = translator(des, frame_q(des, q, p), v, p, theta)
     tr.table[des.t] = t
     for st in des.states:
         tr.table.update({s: states[st.name][i] for i, s in enumerate(st.symbols)})
     run_program(des.program, tr)
     if theta is not None:
         run_program(des.monitor, tr)
-    return {k: ca.vertcat(*[tr.table[s] for s in syms]) if syms else ca.SX(0, 1)
-            for k, syms in des.outputs.items() if theta is not None or k != "V"}
+    out = {k: ca.vertcat(*[tr.table[s] for s in syms]) if syms else ca.SX(0, 1)
+           for k, syms in des.outputs.items() if theta is not None or k != "V"}
+    return saturated(des, out, tr) if des.tau_limit else out
+
+
+def saturated(des: LawDesign, out: dict[str, ca.SX], tr: Translator) -> dict[str, ca.SX]:
+    """τ clipped to ±tau_limit (entries of p); while any entry is clipped every controller
+    state is frozen (anti-windup: θ̂ and e_w do not integrate a τ that was not applied)."""
+    lim = ca.vertcat(*[tr(s) for s in des.tau_limit])
+    tau = out["tau"]
+    over = ca.SX(0.0)
+    for i in range(tau.numel()):
+        over = ca.logic_or(over, ca.fabs(tau[i]) > lim[i])
+    out = dict(out)
+    out["tau"] = ca.fmin(ca.fmax(tau, -lim), lim)
+    out["saturated"] = over
+    for st in des.states:
+        key = f"{st.name}_dot"
+        out[key] = ca.if_else(over, ca.SX.zeros(out[key].shape), out[key])
+    return out
 
 
 def plant(des: LawDesign, q: ca.SX, v: ca.SX, tau: ca.SX, dist: ca.SX, theta: ca.SX,
@@ -171,6 +205,14 @@ def model_functions(des: LawDesign, sy: Symbols, prefix: str) -> dict[str, ca.Fu
                              list(plant(des, q, v, tau, dist, th, P)),
                              ["q", "v", "tau", "d", "theta", "p"], ["qdot", "vdot"])
     base = ca.vertcat(*[tr(b.definition) for b in d.base]) if d.theta else ca.SX(0, 1)
+    if des.goal is not None:  # the target pose g q* of the goal in p (codegen.laws.goal)
+        fns["goal_q"] = _function(f"{prefix}_goal_q", [P], [tr.matrix(sp.Matrix(des.goal.world))],
+                                  ["p"], ["q"])
+    S = tr.matrix(d.S)
+    qdot = ca.SX.sym("qdot", len(d.q))
+    fns["v_of_qdot"] = _function(f"{prefix}_v_of_qdot", [q, qdot, P],  # least squares through S
+                                 [ca.solve(ca.mtimes(S.T, S), ca.mtimes(S.T, qdot))],
+                                 ["q", "qdot", "p"], ["v"])
     fns["theta_base"] = _function(f"{prefix}_theta_base", [th, P], [base], ["theta", "p"],
                                   ["theta_base"])
     return fns
@@ -203,9 +245,10 @@ def step_function(des: LawDesign, sy: Symbols, prefix: str) -> ca.Function:
     nxt = [sy.states[st.name] + dt * c[f"{st.name}_dot"] for st in des.states]
     names_in, names_out = step_names([st.name for st in des.states])
     status = step_status(ca.vertcat(sy.t, sy.q, sy.v, dt), dt, ca.vertcat(c["tau"], *nxt))
+    monitored = [c.get(k, ca.SX(0.0)) for k in MONITORED]
     return _function(f"{prefix}_step",
                      [sy.t, sy.q, sy.v, *[sy.states[st.name] for st in des.states], sy.p, dt],
-                     [c["tau"], *nxt, status], names_in, names_out)
+                     [c["tau"], *nxt, status, *monitored], names_in, names_out)
 
 
 #: codes of the ``status`` output of the fused ``step`` (also the return codes of the

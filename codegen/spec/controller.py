@@ -9,20 +9,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from codegen.spec.schema import ADAPTATION, HEAT_KINDS, SWITCHING, ControllerSpec, HeatSpec
+from codegen.spec.schema import (
+    ADAPTATION,
+    HEAT_KINDS,
+    KINEMATIC,
+    SWITCHING,
+    ControllerSpec,
+    HeatSpec,
+    HomogeneousSpec,
+)
 from codegen.spec.tree import TreeReader, diag_or_matrix
 
 __all__ = ["read_controller"]
 
 _CONTROLLER_KEYS = {"k_u", "rho", "c", "tau_max", "Lambda", "Gamma", "heat", "switching", "phi",
-                    "adaptation", "sigma"}
+                    "adaptation", "sigma", "tau_limit", "kinematic", "homogeneous"}
 
 
-def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int) -> ControllerSpec:
+def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int, r: int
+                    ) -> ControllerSpec:
     """``[controller]``: the gains of the law (23)-(33) and the options beyond the paper.
 
     ``p`` is the number of unknown parameters (no Γ without them), ``n`` the number of
-    coordinates (the heat function has n - 1 terms).
+    coordinates (the heat function has n - 1 terms), ``r`` the number of inputs τ.
     """
     ct = rd.table(data, "controller")
     rd = rd.sub("controller")
@@ -50,10 +59,19 @@ def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int) -> Contr
     if adaptation not in ADAPTATION:
         raise rd.fail("adaptation", f"must be one of {', '.join(ADAPTATION)}")
     sigma = rd.number(ct, "sigma", 0.0, nonneg=True)
+    tau_limit = tuple(rd.vector(ct, "tau_limit", r, required=False, positive=True) or ())
+    kinematic = ct.get("kinematic", "paper")
+    if kinematic not in KINEMATIC:
+        raise rd.fail("kinematic", f"must be one of {', '.join(KINEMATIC)}")
+    hom = read_homogeneous(rd, ct) if kinematic == "homogeneous" else HomogeneousSpec()
+    if kinematic != "homogeneous" and "homogeneous" in ct:
+        raise rd.fail("homogeneous", 'gains of the homogeneous law need kinematic = '
+                      '"homogeneous"')
     return ControllerSpec(k_u=k_u, rho=rho, c=c, tau_max=tau_max, Lambda=Lam,
                           Gamma=Gam, Gamma_scalar=Gamma_scalar, heat=heat,
                           switching=switching, phi=phi,
-                          adaptation=adaptation, sigma=sigma)
+                          adaptation=adaptation, sigma=sigma, tau_limit=tau_limit,
+                          kinematic=kinematic, homogeneous=hom)
 
 
 def _read_rho(rd: TreeReader, ct: dict, m: int) -> tuple[tuple[float, ...], ...]:
@@ -109,3 +127,19 @@ def _read_heat(rd: TreeReader, ct: dict, n: int) -> HeatSpec:
     if len(set(beta)) != len(beta):
         raise rd.fail("heat.beta", "beta_j must be distinct (Remark 3.1)")
     return HeatSpec(kind=kind, a=a, b=tuple(b or ()), beta=beta)
+
+
+def read_homogeneous(rd: TreeReader, ct: dict) -> HomogeneousSpec:
+    """``[controller.homogeneous]``: the gains of the homogeneous kinematic law (defaults
+    in :class:`~codegen.spec.schema.HomogeneousSpec`)."""
+    t = ct.get("homogeneous", {})
+    if not isinstance(t, dict):
+        raise rd.fail("homogeneous", "expected a table of gains")
+    rh = rd.sub("homogeneous")
+    base = HomogeneousSpec()
+    for k in t:
+        if k not in base.__dataclass_fields__:
+            raise rh.fail(k, f"unknown key ({', '.join(base.__dataclass_fields__)})")
+    vals = {k: rh.number(t, k, getattr(base, k), positive=True)
+            for k in base.__dataclass_fields__}
+    return HomogeneousSpec(**vals)

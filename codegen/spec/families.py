@@ -134,6 +134,8 @@ def _trailers_declarations(K: int) -> str:
         "[coordinates]",
         f'q = ["x", "y", {angles}]',
         f"angles = [{angles}]",
+        'position = ["x", "y"]',
+        f"headings = [{angles}]",
         "",
         "[inputs]",
         'names = ["tau1", "tau2"]',

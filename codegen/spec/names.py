@@ -43,7 +43,8 @@ _INTERNAL_PATTERN = re.compile(
 #: runtime parameter names of the law's gains (codegen.laws), in p beside the known constants
 GAIN_NAMES = {"c", "phi", "sigma", "sliding_scale", "adapt_scale"}
 _GAIN_PATTERN = re.compile(
-    r"^(k_u\d+|rho_\d+_\d+|Lambda_\d+_\d+|Gamma_\d+(_\d+)?|heat_(a|b|beta)\d+)$")
+    r"^(k_u\d+|rho_\d+_\d+|Lambda_\d+_\d+|Gamma_\d+(_\d+)?|heat_(a|b|beta)\d+|tau_limit\d+"
+    r"|goal_\w+|hom_\w+)$")
 
 
 class Gain(sp.Symbol):

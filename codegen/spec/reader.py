@@ -28,6 +28,7 @@ from codegen.spec.schema import (
     ControllerSpec,
     HeatSpec,
     ModelSpec,
+    Planar,
     SimulationSpec,
     UnknownParam,
 )
@@ -237,6 +238,7 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     q = tuple(sp.Symbol(nm, real=True) for nm in decl.q)
     qdot = tuple(sp.Symbol(f"{nm}_dot", real=True) for nm in decl.q)
     angles = tuple(s for s in q if s.name in decl.angles)
+    planar = _read_planar(rd, data, q, angles)
     unknown = _read_unknown(rd, decl.unknown)
     known = _read_known(rd, decl.known)
 
@@ -250,12 +252,13 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     M, C, G, B = _read_dynamics(rd, data, q, qdot, syms, with_qdot, len(decl.inputs))
     J, S, m = _read_constraints(rd, data, syms, n)
     chained = _parse_chained(rd, data, syms, n, m)
-    controller = read_controller(rd, data, m, len(unknown), n)
+    controller = read_controller(rd, data, m, len(unknown), n, len(decl.inputs))
     simulation = _parse_simulation(rd, data, n, m)
     return ModelSpec(
         name=name, source=source, sha256=sha256, summary=summary, q=q, angles=angles,
         qdot=qdot, inputs=tuple(decl.inputs), unknown=unknown, known=known, M=M, C=C,
-        G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation)
+        G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation,
+        planar=planar)
 
 
 def _read_header(rd: TreeReader, data: dict) -> tuple[str, str]:
@@ -322,6 +325,49 @@ def _read_declarations(rd: TreeReader, data: dict) -> _Declared:
     for nm in known_t:
         declare(nm, "parameters.known")
     return _Declared(qnames, anames, inputs, unknown_t, known_t)
+
+
+_COORDINATE_KEYS = ("q", "angles", "position", "headings")
+
+
+def _read_planar(rd: TreeReader, data: dict, q: tuple[sp.Symbol, ...],
+                 angles: tuple[sp.Symbol, ...]) -> Planar | None:
+    """``position`` (an x, y pair of coordinates, or a list of pairs) and ``headings``: the
+    planar symmetry that goal poses use (both or neither)."""
+    coords = rd.table(data, "coordinates")
+    for k in coords:
+        if k not in _COORDINATE_KEYS:
+            raise rd.fail(f"coordinates.{k}", f"unknown key ({', '.join(_COORDINATE_KEYS)})")
+    pos, head = coords.get("position"), coords.get("headings")
+    if pos is None and head is None:
+        return None
+    if pos is None or head is None:
+        missing = "position" if pos is None else "headings"
+        raise rd.fail(f"coordinates.{missing}", "missing: position and headings declare the "
+                      "planar symmetry together")
+    pairs = [pos] if pos and all(isinstance(v, str) for v in pos) else pos
+    if (not isinstance(pairs, list) or not pairs
+            or not all(isinstance(pr, list) and len(pr) == 2
+                       and all(isinstance(v, str) for v in pr) for pr in pairs)):
+        raise rd.fail("coordinates.position", 'expected a pair of coordinate names ["x", "y"] '
+                      "or a list of such pairs")
+    heads = rd.names(data, "coordinates.headings")
+    by_name = {s.name: s for s in q}
+    seen: set[str] = set()
+    for nm, key in [*((v, "position") for pr in pairs for v in pr),
+                    *((v, "headings") for v in heads)]:
+        if nm not in by_name:
+            raise rd.fail(f"coordinates.{key}", f"{nm!r} is not a coordinate in coordinates.q")
+        if nm in seen:
+            raise rd.fail(f"coordinates.{key}", f"{nm!r} is declared twice")
+        seen.add(nm)
+    if not heads:
+        raise rd.fail("coordinates.headings", "needs at least one heading")
+    for nm in heads:
+        if by_name[nm] not in angles:
+            raise rd.fail("coordinates.headings", f"{nm!r} is not in coordinates.angles")
+    return Planar(positions=tuple((by_name[a], by_name[b]) for a, b in pairs),
+                  headings=tuple(by_name[h] for h in heads))
 
 
 def _read_unknown(rd: TreeReader, table: dict) -> tuple[UnknownParam, ...]:

@@ -14,11 +14,14 @@ import sympy as sp
 __all__ = [
     "ADAPTATION",
     "HEAT_KINDS",
+    "KINEMATIC",
     "SWITCHING",
     "ChainedSpec",
     "ControllerSpec",
     "HeatSpec",
+    "HomogeneousSpec",
     "ModelSpec",
+    "Planar",
     "SimulationSpec",
     "UnknownParam",
 ]
@@ -29,6 +32,8 @@ HEAT_KINDS = ("norm2_sin", "sin_sum", "tanh_sum")
 SWITCHING = ("sign", "sat", "tanh")
 #: adaptation laws for θ̂ (the paper's plain gradient law, σ-modification, projection)
 ADAPTATION = ("plain", "sigma", "projection")
+#: kinematic laws u_d(Z, t): the paper's (23) and a ρ-exponential homogeneous feedback
+KINEMATIC = ("paper", "homogeneous")
 
 
 @dataclass(frozen=True)
@@ -40,6 +45,19 @@ class UnknownParam:
     estimate: float
     lower: float | None = None
     upper: float | None = None
+
+
+@dataclass(frozen=True)
+class Planar:
+    """The planar symmetry a spec declares (``[coordinates] position``, ``headings``).
+
+    A rigid motion of the plane (rotation by α, translation) maps every ``positions`` pair
+    like a point and adds α to every heading; the other coordinates (steering, joint
+    angles) stay. The goal frame of a controller is such a motion.
+    """
+
+    positions: tuple[tuple[sp.Symbol, sp.Symbol], ...]
+    headings: tuple[sp.Symbol, ...]
 
 
 @dataclass(frozen=True)
@@ -73,6 +91,16 @@ class HeatSpec:
 
 
 @dataclass(frozen=True)
+class HomogeneousSpec:
+    """Gains of the homogeneous kinematic law (:mod:`codegen.laws.homogeneous`): the decay
+    rate k, the oscillation amplitude a and frequency omega (defaults measured, README)."""
+
+    k: float = 1.0
+    a: float = 4.0
+    omega: float = 1.0
+
+
+@dataclass(frozen=True)
 class ControllerSpec:
     """Gains of the adaptive sliding-mode law (23)-(33) and the options beyond the paper."""
 
@@ -88,6 +116,11 @@ class ControllerSpec:
     phi: float = 0.05
     adaptation: str = "plain"
     sigma: float = 0.0
+    #: |τ_i| ≤ tau_limit[i] (saturation with anti-windup); empty: no limit
+    tau_limit: tuple[float, ...] = ()
+    #: the kinematic law u_d: "paper" (eq. 23) or "homogeneous" (codegen.laws.homogeneous)
+    kinematic: str = "paper"
+    homogeneous: HomogeneousSpec = field(default_factory=HomogeneousSpec)
 
 
 @dataclass(frozen=True)
@@ -127,6 +160,7 @@ class ModelSpec:
     chained: ChainedSpec
     controller: ControllerSpec
     simulation: SimulationSpec
+    planar: Planar | None = None
 
     @property
     def n(self) -> int:

@@ -42,7 +42,9 @@ def step_bindings(meta: dict) -> tuple[list[str], list[str]]:
     states = meta["state_layout"]["controller"]
     ins = {"t": "&t", "q": "q", "v": "v", "p": "c->p", "dt": "&dt",
            **{s: f"c->{s}" for s in states}}
-    outs = {"tau": "tau", "status": "&status", **{f"{s}_next": f"{s}_next" for s in states}}
+    outs = {"tau": "tau", "status": "&status", **{f"{s}_next": f"{s}_next" for s in states},
+            "Z": "mon_Z", "u_d": "mon_u_d", "s": "mon_s", "V2": "&mon_V2",
+            "saturated": "&mon_saturated"}
     step = meta["functions"]["step"]
     try:
         return ([ins[p["name"]] for p in step["inputs"]],
@@ -50,6 +52,15 @@ def step_bindings(meta: dict) -> tuple[list[str], list[str]]:
     except KeyError as exc:
         raise GenerationError("C backend", f"the step has a port {exc.args[0]!r} the C "
                               "controller does not know") from None
+
+
+def _goal(meta: dict) -> dict | None:
+    """The goal pose's entries of p: their indices and the coordinate names (C comments)."""
+    goal = meta.get("goal")
+    if goal is None:
+        return None
+    names = meta["p_names"]
+    return {"keys": goal["keys"], "index": [names.index(nm) for nm in goal["p_names"]]}
 
 
 def _block_size(blocks: list[dict], name: str) -> int:
@@ -75,7 +86,8 @@ def render(inp: PackageInput) -> dict[str, str]:
         p_names=inp.law.parameter_names, states=controller_states(meta),
         step_args=step_args, step_res=step_res, guard=f"{name.upper()}_CONTROLLER_H",
         sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w(),
-        c_step=c_step.name(), casadi_step_c=casadi_c([c_step], f"{name}_controller.c"))
+        c_step=c_step.name(), casadi_step_c=casadi_c([c_step], f"{name}_controller.c"),
+        goal=_goal(meta))
     env = environment()
     return {f"{name}_controller.h": env.get_template(f"{TEMPLATES}/controller.h.j2").render(**ctx),
             f"{name}_controller.c": env.get_template(f"{TEMPLATES}/controller.c.j2").render(**ctx),

@@ -3,6 +3,7 @@
 Files: ``__init__.py`` (rendered from ``templates/python``: the per-model part, the
 header and the docstring), ``_runtime.py`` (:mod:`~codegen.backends.python.runtime`
 copied verbatim: the same code in every package, driven by the package's catalogue),
+``_controller.py`` (:mod:`~codegen.backends.python.controller`, the controller loop),
 ``metadata.json`` (:mod:`~codegen.backends.python.metadata`), and the CasADi C of every
 function of the catalogue in two translation units, compiled into ``NAME_functions.so``
 by :mod:`codegen.build`.
@@ -22,6 +23,8 @@ TEMPLATES = "python"
 SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled")
 #: the runtime module, copied into every package as ``_runtime.py``
 RUNTIME = Path(__file__).with_name("runtime.py")
+#: the controller loop, copied into every package as ``_controller.py``
+CONTROLLER = Path(__file__).with_name("controller.py")
 
 
 def runtime_source() -> str:
@@ -56,6 +59,7 @@ def render(inp: PackageInput) -> dict[str, str]:
     files["__init__.py"] = environment().get_template(
         f"{TEMPLATES}/package_init.py.j2").render(**ctx)
     files["_runtime.py"] = shipped(header(spec, "#"), runtime_source())
+    files["_controller.py"] = shipped(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
     if inp.law.runtime is None:
         raise GenerationError("python backend", inp.law.kind,
                               "the law ships no runtime rules for its parameters")

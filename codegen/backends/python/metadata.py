@@ -46,6 +46,9 @@ def metadata(d: Derivation, law: LawDesign, cat: Catalogue, chunk: int,
         "law": law.kind,
         "p_names": list(law.parameter_names),
         "p_default": list(law.defaults),
+        # goal poses (codegen.laws.goal): the keys of a goal and their entries of p
+        "goal": None if law.goal is None else {
+            "keys": list(law.goal.keys), "p_names": [g.name for g in law.goal.parameters]},
         "switching": law.switching,
         "adaptation": spec.controller.adaptation,
         "heat": spec.controller.heat.kind,

@@ -159,6 +159,10 @@ BLOW_UP = 1e8
 STEP_OK, STEP_BAD_INPUT, STEP_BAD_DT, STEP_NOT_FINITE = 0, 2, 3, 4
 
 
+#: goal poses: the keys of a goal and their entries of p (None: no planar symmetry declared)
+GOAL: dict[str, list[str]] | None = metadata.get("goal")
+
+
 class SimulationError(RuntimeError):
     """The closed loop diverged: NaN, inf or blow-up."""
 
@@ -192,6 +196,35 @@ def params(p: Any = None, **overrides: Any) -> np.ndarray:
         raise ValueError(f"{_NAME}: parameters must be finite")
     _RULES.check(out, TAU_MAX, _NAME)
     return out
+
+
+def goal_params(goal: Any) -> dict[str, float]:
+    """The entries of p for a goal pose: a dict by coordinate name (``GOAL["keys"]``, e.g.
+    x, y, theta; a missing key is 0) or a sequence (x, y, heading)."""
+    if GOAL is None:
+        raise ValueError(f"{_NAME}: goal poses need the spec's planar symmetry ([coordinates] "
+                         "position and headings); this spec declares none")
+    keys = GOAL["keys"]
+    if isinstance(goal, Mapping):
+        unknown = [k for k in goal if k not in keys]
+        if unknown:
+            raise ValueError(f"{_NAME}: goal has no key {unknown[0]!r}; its keys are "
+                             f"{', '.join(keys)}")
+        if any(isinstance(v, (str, bytes, bool)) for v in goal.values()):
+            raise ValueError(f"{_NAME}: goal values must be numbers, got {dict(goal)!r}")
+        vals = _vec([goal.get(k, 0.0) for k in keys], len(keys), "goal")
+    else:
+        if isinstance(goal, (str, bytes)):
+            raise ValueError(f"{_NAME}: goal must be a dict or (x, y, heading), got {goal!r}")
+        vals = _vec(goal, len(keys), f"goal ({', '.join(keys)})")
+    return {nm: float(v) for nm, v in zip(GOAL["p_names"], vals, strict=True)}
+
+
+def goal_q(goal: Any = None, p: Any = None) -> np.ndarray:
+    """The target pose of ``goal`` in world coordinates: the spec's chained origin moved by
+    the goal's rigid motion (for the unicycle, (x, y, theta) of the goal itself)."""
+    pv = params(p, **goal_params({} if goal is None else goal))
+    return np.asarray(functions["goal_q"](p=pv)["q"], dtype=float).reshape(-1)
 
 
 def _vec(x: Any, size: int, what: str) -> np.ndarray:
@@ -281,161 +314,6 @@ def initial_state(q0: np.ndarray, v0: np.ndarray, **states: np.ndarray | None) -
         given = states.get(s)
         x[X_BLOCKS[s]] = INITIAL[s] if given is None else given
     return x
-
-
-_ARRAY = np.ndarray
-_TEXT_TYPES = (str, bytes, bytearray)
-_TEXT = frozenset((*_TEXT_TYPES, np.str_, np.bytes_))  # exact types: a cheap test per step
-_STEP_IN = [p["name"] for p in CATALOGUE["step"]["inputs"]]
-_STEP_OUT = [p["name"] for p in CATALOGUE["step"]["outputs"]]
-
-
-def _kept(names: Sequence[str]) -> str:
-    """"theta_hat and e_w were kept": the end of the refusal of a step."""
-    if not names:
-        return "the controller state was kept"
-    if len(names) == 1:
-        return f"{names[0]} was kept"
-    return f"{', '.join(names[:-1])} and {names[-1]} were kept"
-
-
-def _state_buffers() -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Two buffers per controller state, sized by the step's catalogue."""
-    out = {}
-    for s in CONTROLLER_STATES:
-        entry = port("step", s)
-        size = int(entry["rows"]) * int(entry["cols"])
-        out[s] = (np.zeros(size), np.zeros(size))
-    return out
-
-
-class Controller:
-    """The adaptive robust law (31), (33) as a sampled controller loop.
-
-    ``step(t, q, v, dt)`` evaluates τ at the measured (q, v), then advances the controller
-    states (θ̂ and e_w) by one explicit Euler step of length dt. It runs the fused compiled
-    function ``step`` through the CasADi buffer interface with every argument bound once
-    (by the names of its catalogue entry); the controller states live in two buffer sets
-    that swap roles each step, so nothing is copied or allocated per call besides the
-    returned τ. A step whose τ or next state is not finite (or whose input is not) raises
-    ValueError and leaves the states as they were.
-
-    ``p`` and ``theta_hat0`` may be assigned: ``p`` is checked like ``params()`` (a dict
-    starts from the defaults) and copied into the bound buffer, so it holds from the next
-    step on; ``theta_hat0`` is checked and used by the next ``reset()``.
-    """
-
-    __slots__ = ("_p", "_theta_hat0", "_t", "_q", "_v", "_dt", "_tau", "_status", "_states",
-                 "_evals", "_qm", "_vm", "_tm", "_dtm", "_stm", "_cur", "_run", "_run_next")
-
-    def __init__(self, p: Any = None, theta_hat0: Any = None) -> None:
-        self._p = params(p)
-        self.theta_hat0 = theta_hat0
-        self._t = np.zeros(1)
-        self._q = np.zeros(N_Q)
-        self._v = np.zeros(N_V)
-        self._dt = np.zeros(1)
-        self._tau = np.zeros(N_TAU)
-        self._status = np.zeros(1)
-        self._states = _state_buffers()
-        self._evals: list[Bound] = []
-        plain = {"t": self._t, "q": self._q, "v": self._v, "p": self._p, "dt": self._dt,
-                 "tau": self._tau, "status": self._status}
-        for k in (0, 1):  # set k reads the states from buffer k, writes them to 1 - k
-            arrays = {**plain, **{s: pair[k] for s, pair in self._states.items()},
-                      **{f"{s}_next": pair[1 - k] for s, pair in self._states.items()}}
-            missing = [nm for nm in _STEP_IN + _STEP_OUT if nm not in arrays]
-            if missing:
-                raise ImportError(f"{_NAME}: the compiled step has ports {missing} that the "
-                                  "runtime does not know; regenerate the package")
-            self._evals.append(Bound(functions["step"], "step", **arrays))
-        # q, v, t, dt, status through memoryviews: cheaper per call than numpy assignment
-        self._qm, self._vm, self._tm, self._dtm, self._stm = (
-            _view(a) for a in (self._q, self._v, self._t, self._dt, self._status))
-        self.reset()
-
-    @property
-    def p(self) -> np.ndarray:
-        """The runtime parameters (a copy); assign to change them (checked, in place)."""
-        return self._p.copy()
-
-    @p.setter
-    def p(self, value: Any) -> None:
-        self._p[:] = params(value)  # the compiled step reads this very buffer
-
-    @property
-    def theta_hat0(self) -> np.ndarray:
-        """θ̂(0) of ``reset()`` (a copy); assign to change it (checked)."""
-        return self._theta_hat0.copy()
-
-    @theta_hat0.setter
-    def theta_hat0(self, value: Any) -> None:
-        self._theta_hat0 = (THETA_HAT0.copy() if value is None
-                            else _vec(value, N_THETA, "theta_hat0"))
-
-    def reset(self) -> None:
-        """Back to θ̂(0) and the other states' start values (e_w(0) = 0)."""
-        self._cur = 0
-        self._run, self._run_next = self._evals[0].run, self._evals[1].run
-        for s, pair in self._states.items():
-            pair[0][:] = self._theta_hat0 if s == "theta_hat" else INITIAL[s]
-
-    def state(self, name: str) -> np.ndarray:
-        """The current value of the controller state ``name`` (a copy)."""
-        return self._states[name][self._cur].copy()
-
-    @property
-    def theta_hat(self) -> np.ndarray:
-        return self.state("theta_hat")
-
-    @property
-    def e_w(self) -> np.ndarray:
-        return self.state("e_w")
-
-    def step(self, t: float, q: Any, v: Any, dt: float) -> np.ndarray:
-        """τ for the measured state; advances θ̂ and e_w by dt (> 0)."""
-        try:
-            if type(q) is _ARRAY and type(v) is _ARRAY:
-                self._qm[:] = q  # float64 vectors of the right size: the buffer protocol
-                self._vm[:] = v
-            elif type(q) in _TEXT or type(v) in _TEXT or len(q) != N_Q or len(v) != N_V:
-                raise ValueError  # a string would be read digit by digit
-            else:
-                self._q[:] = q
-                self._v[:] = v
-            self._tm[0] = t
-            self._dtm[0] = dt
-        except (TypeError, ValueError):  # another dtype or shape, or a refusal
-            self._convert(t, q, v, dt)
-        self._run()
-        if self._stm[0]:  # not STEP_OK: the swap below does not happen, the state is kept
-            raise ValueError(self._refusal(t, dt))
-        self._cur = 1 - self._cur
-        self._run, self._run_next = self._run_next, self._run
-        return self._tau.copy()
-
-    def _convert(self, t: Any, q: Any, v: Any, dt: Any) -> None:
-        try:
-            if (isinstance(q, _TEXT_TYPES) or isinstance(v, _TEXT_TYPES) or len(q) != N_Q
-                    or len(v) != N_V):
-                raise ValueError
-            self._q[:] = q
-            self._v[:] = v
-            self._tm[0] = t
-            self._dtm[0] = dt
-        except (TypeError, ValueError):
-            raise ValueError(f"{_NAME}: step needs numbers t and dt, q with {N_Q} and v with "
-                             f"{N_V} numbers, got t={t!r}, q={q!r}, v={v!r}, dt={dt!r}") from None
-
-    def _refusal(self, t: Any, dt: Any) -> str:
-        status = self._stm[0]
-        where = f"t={t}, q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}"
-        if status == STEP_BAD_INPUT:
-            return f"{_NAME}: step got a non-finite input: {where}"
-        if status == STEP_BAD_DT:
-            return f"{_NAME}: step needs dt > 0, got dt={dt!r}"
-        return (f"{_NAME}: step gave a non-finite tau or next state at {where} "
-                f"(tau = {self._tau.tolist()}); {_kept(CONTROLLER_STATES)}")
 
 
 class SimResult(dict):
@@ -584,7 +462,7 @@ def _trajectories(t: np.ndarray, X: np.ndarray, Y: np.ndarray) -> dict[str, np.n
 def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, theta: Any = None,
              disturbance: Any = "paper", seed: int | None = None, p: Any = None,
              sampled: bool = False, theta_hat0: Any = None, Z0: Any = None,
-             max_bytes: Any = None) -> SimResult:
+             max_bytes: Any = None, goal: Any = None) -> SimResult:
     """Closed loop with fixed-step RK4, in compiled chunks (metadata['chunk'] steps).
 
     τ_d3 = ``disturbance``: ``"paper"`` (uniform in [-a, a] per component, held, seeded),
@@ -593,7 +471,8 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
     The run takes N = round(T / dt) steps: dt > T is refused, and a T that is not a
     multiple of dt is rounded to N·dt with a warning naming the T simulated. A run whose
     arrays would exceed ``max_bytes`` (default ``MAX_BYTES``, 2 GiB) is refused before
-    anything is allocated.
+    anything is allocated. ``goal`` (see :func:`goal_params`) moves the target: q0 is in
+    world coordinates, Z0 (and the spec's default start, given as Z0) in the goal's frame.
     """
     sim = metadata["simulation"]
     try:
@@ -606,7 +485,7 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
     if abs(N * dt - T) > 1e-9 * T:
         warnings.warn(f"{_NAME}: T = {T:g} is not a multiple of dt = {dt:g}: simulating "
                       f"T = {N * dt:.12g} ({N} steps)", stacklevel=2)
-    pv = params(p)
+    pv = params(p, **(goal_params(goal) if goal is not None else {}))
     _warn_step(dt, sampled)
     q0 = _initial_q(q0, Z0, pv)
     v0 = np.zeros(N_V) if v0 is None else _vec(v0, N_V, "v0")
@@ -644,5 +523,5 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
                      sampled=bool(sampled))
 
 
-__all__ = ["functions", "metadata", "compiled", "Controller", "simulate", "params", "q_from_Z",
-           "disturbance_signal", "SimResult", "SimulationError"]
+__all__ = ["functions", "metadata", "compiled", "simulate", "params", "q_from_Z",
+           "disturbance_signal", "goal_params", "goal_q", "SimResult", "SimulationError"]

@@ -12,9 +12,11 @@ from pathlib import Path
 import sympy as sp
 
 from codegen.laws.design import ControllerState, LawDesign, Let, Parameter
+from codegen.laws.goal import goal_frame
 from codegen.laws.paper.law import ControlLaw, control_law
 from codegen.model.derive import Derivation
 from codegen.model.regressor import base_value
+from codegen.spec.names import Gain
 
 _MEASURED = ("Z", "u")
 
@@ -58,6 +60,8 @@ def design_from(law: ControlLaw) -> LawDesign:
         lets.append(Let(law.phis, Phi.T * s))
     let, outs["theta_hat_dot"] = _col("theta_hat_dot", law.theta_hat_dot)
     lets.append(let)
+    let, outs["V2"] = _col("V2", sp.Matrix([law.V2]))  # monitored by the step
+    lets.append(let)
     monitor = _monitor(law, s)
     outs["V"] = monitor[-1].symbols
     states = (
@@ -68,9 +72,18 @@ def design_from(law: ControlLaw) -> LawDesign:
     )
     params = tuple(Parameter(nm, sym, val) for nm, sym, val in
                    zip(law.gains.names, law.gains.symbols, law.gains.defaults, strict=True))
+    goal = goal_frame(d)
+    checks = law.zform.checks
+    limits = tau_limits(d)
+    # appended: the indices of the other entries of p stay
+    params += limits
+    if goal is not None:
+        params += goal.parameters
+        checks += goal.checks
     return LawDesign(kind="paper", derivation=d, t=law.t, parameters=params, states=states,
-                     program=tuple(lets), monitor=monitor, outputs=outs,
-                     checks=law.zform.checks, switching=law.switching, reported=("s", "u_d"),
+                     program=tuple(lets), monitor=monitor, outputs=outs, goal=goal,
+                     tau_limit=tuple(par.symbol for par in limits),
+                     checks=checks, switching=law.switching, reported=("s", "u_d"),
                      runtime=Path(__file__).with_name("runtime.py"),
                      smoothing=_smoothed if law.switching == "sign" else None, detail=law)
 
@@ -97,6 +110,12 @@ def _smoothed(des: LawDesign) -> LawDesign:
     smooth = design_from(ControlLaw(**{**law.__dict__, "sliding": sliding,
                                        "switching": "tanh"}))
     return smooth
+
+
+def tau_limits(d: Derivation) -> tuple[Parameter, ...]:
+    """The entries ``tau_limit<i>`` of p from ``[controller] tau_limit`` (none without)."""
+    return tuple(Parameter(f"tau_limit{i + 1}", Gain(f"tau_limit{i + 1}", positive=True), v)
+                 for i, v in enumerate(d.spec.controller.tau_limit))
 
 
 def design(d: Derivation) -> LawDesign:

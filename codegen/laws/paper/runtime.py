@@ -20,7 +20,10 @@ class ParameterRules:
 
     def __init__(self, names: Sequence[str], n_known: int, n_v: int, n_theta: int) -> None:
         self.gains = {nm: i for i, nm in enumerate(names) if i >= n_known}
-        self.positive = self.named("k_u") + self.named("rho_", 2)
+        # the homogeneous law's gains (hom_k, hom_a, hom_omega) are positive too
+        self.positive = (self.named("k_u") + self.named("rho_", 2) + self.named("tau_limit")
+                         + tuple((nm, i) for nm, i in self.gains.items()
+                                 if nm.startswith("hom_")))
         self.nonneg = tuple((nm, self.gains[nm]) for nm in ("sigma", "sliding_scale",
                                                              "adapt_scale"))
         self.nonzero = self.named("heat_a") + self.named("heat_b") + self.named("heat_beta")
