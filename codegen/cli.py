@@ -111,6 +111,44 @@ def _parse_p(items: list[str]) -> dict:
     return out
 
 
+def _parse_goal(text: str | None) -> dict | None:
+    """``x=2,y=-1,theta=0.5`` → {"x": 2.0, "y": -1.0, "theta": 0.5} (keys checked later)."""
+    from codegen.errors import SpecError
+
+    if text is None:
+        return None
+    out = {}
+    for it in text.split(","):
+        k, eq, v = it.partition("=")
+        if not eq or not k.strip():
+            raise SpecError("--goal", it, "expected NAME=VALUE[,NAME=VALUE...], e.g. "
+                            "x=2,y=-1,theta=0.5")
+        try:
+            val = float(v)
+        except ValueError:
+            raise SpecError("--goal", k.strip(), f"{v!r} is not a number") from None
+        if val != val or val in (float("inf"), float("-inf")):
+            raise SpecError("--goal", k.strip(), f"{v!r} is not a finite number")
+        out[k.strip()] = val
+    return out
+
+
+def _check_goal(goal: dict | None, pkg: object) -> None:
+    from codegen.errors import SpecError
+
+    if goal is None:
+        return
+    spec = pkg.metadata.get("goal")  # type: ignore[attr-defined]
+    name = pkg.metadata["name"]  # type: ignore[attr-defined]
+    if spec is None:
+        raise SpecError("--goal", name, "the spec declares no planar symmetry "
+                        "([coordinates] position and headings): no goal poses")
+    for k in goal:
+        if k not in spec["keys"]:
+            raise SpecError("--goal", k, f"not a goal key of {name}; keys: "
+                            f"{', '.join(spec['keys'])}")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -122,6 +160,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.out:
         check_output(args.out, (".npz", ".csv"))
     pv = _parse_p(args.p)
+    goal = _parse_goal(args.goal)
     say = _progress(args.quiet)
     with _time_limit(args):
         pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=say)
@@ -129,6 +168,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for k in pv:
         if k not in pkg.P_NAMES:
             raise SpecError("--p", k, f"unknown parameter; known: {', '.join(pkg.P_NAMES)}")
+    _check_goal(goal, pkg)
+    if goal is not None:  # the goal is a set of entries of p
+        pv.update(pkg.goal_params(goal))
     say(f"simulating {pkg.metadata['name']} ({'compiled' if pkg.compiled else 'serialized'})")
     dist = None if args.no_disturbance else "paper"
     try:
@@ -143,6 +185,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     res = dict(res)
     res["theta_base"] = np.asarray(pkg.functions["theta_base"](res["theta"], res["p"])).ravel()
     print(summary(res, pkg.metadata))
+    if goal is not None:
+        target = pkg.goal_q(p=pv)
+        err = res["q"][-1] - target
+        print(f"goal {args.goal}: target q = {np.round(target, 6).tolist()}, final "
+              f"|q - target| = {np.linalg.norm(err):.4g}")
     if args.out:
         print(f"wrote {save_result(res, args.out)}")
     if args.plot:
@@ -241,6 +288,9 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--no-disturbance", action="store_true")
     p.add_argument("--sampled", action="store_true", help="hold tau over each step")
     p.add_argument("--p", nargs="*", metavar="NAME=VALUE", help="override runtime parameters")
+    p.add_argument("--goal", metavar="x=X,y=Y,theta=A",
+                   help="drive to this goal pose (specs with planar symmetry; keys are the "
+                        "spec's position and first heading)")
     p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
     p.add_argument("--no-ablation", action="store_true", help="skip the ablation figure")
     p.add_argument("--out", metavar="FILE", help="save the run as .npz or .csv")

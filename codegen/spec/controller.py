@@ -129,17 +129,20 @@ def _read_heat(rd: TreeReader, ct: dict, n: int) -> HeatSpec:
     return HeatSpec(kind=kind, a=a, b=tuple(b or ()), beta=beta)
 
 
+#: TOML key → field of HomogeneousSpec (``lambda`` is a Python keyword)
+_HOM_KEYS = {"k": "k", "a": "a", "omega": "omega", "eps": "eps", "delta": "delta",
+             "lambda": "lam", "U": "U"}
+
+
 def read_homogeneous(rd: TreeReader, ct: dict) -> HomogeneousSpec:
-    """``[controller.homogeneous]``: the gains of the homogeneous kinematic law (defaults
-    in :class:`~codegen.spec.schema.HomogeneousSpec`)."""
+    """``[controller.homogeneous]``: gains of the homogeneous kinematic law (positive; an
+    absent key takes the measured default for the chain lengths)."""
     t = ct.get("homogeneous", {})
     if not isinstance(t, dict):
         raise rd.fail("homogeneous", "expected a table of gains")
     rh = rd.sub("homogeneous")
-    base = HomogeneousSpec()
     for k in t:
-        if k not in base.__dataclass_fields__:
-            raise rh.fail(k, f"unknown key ({', '.join(base.__dataclass_fields__)})")
-    vals = {k: rh.number(t, k, getattr(base, k), positive=True)
-            for k in base.__dataclass_fields__}
-    return HomogeneousSpec(**vals)
+        if k not in _HOM_KEYS:
+            raise rh.fail(k, f"unknown key ({', '.join(_HOM_KEYS)})")
+    return HomogeneousSpec(**{field: rh.number(t, key, positive=True) if key in t else None
+                              for key, field in _HOM_KEYS.items()})

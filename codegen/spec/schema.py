@@ -92,12 +92,17 @@ class HeatSpec:
 
 @dataclass(frozen=True)
 class HomogeneousSpec:
-    """Gains of the homogeneous kinematic law (:mod:`codegen.laws.homogeneous`): the decay
-    rate k, the oscillation amplitude a and frequency omega (defaults measured, README)."""
+    """Gains of the homogeneous kinematic law (:mod:`codegen.laws.homogeneous`); None takes
+    the measured default for the chain lengths (``default_gains`` there). TOML keys: k, a,
+    omega, eps, delta, lambda, U."""
 
-    k: float = 1.0
-    a: float = 4.0
-    omega: float = 1.0
+    k: float | None = None
+    a: float | None = None
+    omega: float | None = None
+    eps: float | None = None
+    delta: float | None = None
+    lam: float | None = None
+    U: float | None = None
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ def metadata(d: Derivation, law: LawDesign, cat: Catalogue, chunk: int,
         "theta_positive": [must_be_positive(b, spec) for b in d.base],
         "known": {s.name: v for s, v in spec.known},
         "law": law.kind,
+        "kinematic": spec.controller.kinematic,
         "p_names": list(law.parameter_names),
         "p_default": list(law.defaults),
         # goal poses (codegen.laws.goal): the keys of a goal and their entries of p

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from codegen.errors import SpecError
+from codegen.laws.homogeneous import HomogeneousGains, homogeneous_gains
 from codegen.laws.paper.zform import ZForm
 from codegen.model.derive import Derivation
 from codegen.model.regressor import gamma_matrix
@@ -30,6 +31,8 @@ class Gains:
     sliding_scale: sp.Symbol
     adapt_scale: sp.Symbol
     heat: tuple[sp.Symbol, ...]
+    #: the homogeneous kinematic law's gains (None for the paper's u_d (23))
+    homogeneous: HomogeneousGains | None
     names: tuple[str, ...]
     symbols: tuple[sp.Symbol, ...]
     defaults: tuple[float, ...]
@@ -88,9 +91,13 @@ def paper_gains(d: Derivation, zf: ZForm) -> Gains:
     for nm, vals_ in (("heat_a", h.a), ("heat_b", h.b), ("heat_beta", h.beta)):
         for i, val in enumerate(vals_):
             heat.append(add(Gain(f"{nm}{i + 1}", real=True), val))
+    hom = None
+    if ct.kinematic == "homogeneous":
+        hom = homogeneous_gains(ct.homogeneous, tuple(len(c) for c in zf.z_index), add)
     return Gains(known=known, k_u=k_u, rho=tuple(rho), c=c, Lambda=Lam, Gamma_inv=Ginv,
                  phi=phi, sigma=sigma, sliding_scale=sliding_scale,
-                 adapt_scale=adapt_scale, heat=tuple(heat), names=tuple(names),
+                 adapt_scale=adapt_scale, heat=tuple(heat), homogeneous=hom,
+                 names=tuple(names),
                  symbols=tuple(syms), defaults=tuple(vals))
 
 

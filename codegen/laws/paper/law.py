@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from codegen.laws.homogeneous import homogeneous_ud
 from codegen.laws.paper.gains import Gains, heat_function, paper_gains, switch
 from codegen.laws.paper.zform import ZForm, z_form
 from codegen.model.derive import Derivation
@@ -88,6 +89,8 @@ def control_law(d: Derivation) -> ControlLaw:
         ud[j + 1] = (-(prev + sk.Lh1_end[j]) * ud[0] - g.k_u[j + 1] * z_end
                      + (Lam[j + 1, :] * ew)[0])
         sliding_gain = sliding_gain + sp.Abs(z_end) / sp.Mul(*rj)
+    if g.homogeneous is not None:  # u_d(X, t) with X = Ψ⁻¹ Z (codegen.laws.homogeneous)
+        ud = homogeneous_ud(sk.Psi.inv() * sp.Matrix(zs), sk.z_index, t, g.homogeneous)
     us_m = sp.Matrix(us)
     e_u = us_m - ud
     Zdot = sk.Zfield
