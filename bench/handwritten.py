@@ -71,8 +71,40 @@ def chained(q):
     return np.array([th, x * np.sin(th) - y * np.cos(th), x * np.cos(th) + y * np.sin(th)])
 
 
-def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER):
-    """τ, s, u_d, θ̂̇, ė_w of (23)-(27), (31), (33) at the measured (q, v)."""
+@dataclass(frozen=True)
+class Homogeneous:
+    """Gains of the homogeneous kinematic law (the unicycle's: one chain, N = 2)."""
+
+    k: float = 0.5
+    a: float = 2.0
+    omega: float = 1.0
+    eps: float = 0.1
+    delta: float = 0.3
+    lam: float = 2.0
+    U: float = 1.0
+
+    @classmethod
+    def from_p(cls, names, p) -> Homogeneous:
+        key = {"lam": "hom_lambda"}
+        return cls(**{f: float(p[list(names).index(key.get(f, f"hom_{f}"))])
+                      for f in ("k", "a", "omega", "eps", "delta", "lam", "U")})
+
+
+def homogeneous_ud(z, t, h: Homogeneous):
+    """u_d of the homogeneous law for z1' = u1, z2' = z3 u1, z3' = u2 (weights 1, 2, 1,
+    P = 2): ρ⁴ = (δ z1)⁴ + z2² + z3⁴; written so that complex arguments give the complex
+    step derivative."""
+    z1, z2, z3 = z
+    rho = ((h.delta * z1) ** 4 + z2**2 + z3**4) ** 0.25
+    u1 = -h.k * z1 + h.a * rho * np.cos(h.omega * t)
+    psi = np.sqrt(u1**2 + h.eps**2 * rho**2)
+    S = h.lam**2 * (u1 / psi) * z2 / rho**2 + 2 * h.lam * z3 / rho
+    return np.array([u1, -psi * h.U * np.tanh(S / h.U)])
+
+
+def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER, hom: Homogeneous | None = None):
+    """τ, s, u_d, θ̂̇, ė_w of (23)-(27), (31), (33) at the measured (q, v); with ``hom`` the
+    homogeneous u_d, whose u̇_d is the complex-step derivative along (Ż, 1)."""
     theta_hat, e_w = np.asarray(theta_hat, dtype=float), np.asarray(e_w, dtype=float)
     z1, z2, z3 = chained(q)
     # u = T2⁻¹ v: u1 = v2, u2 = v1 − v2 z2
@@ -84,6 +116,8 @@ def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER):
     ud1 = -g.k1 * z1 + h
     ud2 = -g.rho * z2 * ud1 - g.k2 * z3 + lam_ew[1]
     u_d = np.array([ud1, ud2])
+    if hom is not None:
+        u_d = homogeneous_ud((z1, z2, z3), t, hom)
     e_u = u - u_d                       # (24)
     e_w_dot = e_u                       # (25)
     u_r = u_d - lam_ew                  # (26)
@@ -94,6 +128,10 @@ def controller(t, q, v, theta_hat, e_w, g: Gains = PAPER):
     udd1 = -g.k1 * zd1 + hd
     udd2 = (-g.rho * zd2 * ud1 - g.rho * z2 * udd1 - g.k2 * zd3
             + (g.Lam @ e_w_dot)[1])
+    if hom is not None:
+        step = 1e-30
+        zc = np.array([z1, z2, z3]) + 1j * step * np.array([zd1, zd2, zd3])
+        udd1, udd2 = np.imag(homogeneous_ud(zc, t + 1j * step, hom)) / step
     ur_dot = np.array([udd1, udd2]) - g.Lam @ e_u
     ur1 = u_r[0]
     urd1, urd2 = ur_dot

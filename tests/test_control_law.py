@@ -204,8 +204,9 @@ def variant(tmp_path_factory):
         if (switching, adaptation) not in cache:
             spec = _variant_spec(tmp_path_factory.mktemp("variant"), switching, adaptation)
             law = control_law(codegen.derive(spec))
-            f = build_casadi(design_from(law), f"unicycle_{switching}").functions["controller"]
-            cache[switching, adaptation] = spec, law, f
+            des = design_from(law)
+            f = build_casadi(des, f"unicycle_{switching}").functions["controller"]
+            cache[switching, adaptation] = spec, law, f, des
         return cache[switching, adaptation]
 
     return get
@@ -213,11 +214,11 @@ def variant(tmp_path_factory):
 
 @pytest.mark.parametrize("switching", ["sat", "tanh"])
 def test_switching_and_sigma_modification(variant, switching):
-    spec, law, f = variant(switching, "sigma")
+    spec, law, f, des = variant(switching, "sigma")
     assert spec.controller.switching == switching
     assert spec.controller.adaptation == "sigma"
     assert law.switching == switching and law.adaptation == "sigma"
-    names, defaults = list(law.gains.names), list(law.gains.defaults)
+    names, defaults = list(des.parameter_names), list(des.defaults)
     assert defaults[names.index("phi")] == 0.2
     assert defaults[names.index("sigma")] == 0.3
     _compare_controller(f, names, defaults, seed=4, switching=switching,
@@ -226,8 +227,8 @@ def test_switching_and_sigma_modification(variant, switching):
 
 def test_sat_boundary_layer_is_linear_inside_and_saturates_outside(variant):
     """sat(s/φ): outside the layer (|s_i| > φ) τ equals the sgn law exactly."""
-    _, law, f = variant("sat", "sigma")
-    names, defaults = list(law.gains.names), list(law.gains.defaults)
+    _, law, f, des = variant("sat", "sigma")
+    names, defaults = list(des.parameter_names), list(des.defaults)
     g = _gains(names, defaults)
     rng = np.random.default_rng(5)
     n_in = n_out = 0
@@ -246,3 +247,66 @@ def test_sat_boundary_layer_is_linear_inside_and_saturates_outside(variant):
             # inside the layer the sat law differs from the sgn law
             assert _rel(got[0], hand_law(t, q, v, th, ew, g, "sign")["tau"]) > 1e-6
     assert n_in > 0 and n_out > 0, (n_in, n_out)
+
+
+# ---------------------------------------------------------------------------------------
+# the homogeneous kinematic law (codegen/laws/homogeneous.py) in the same adaptive design
+# ---------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def homogeneous(tmp_path_factory):
+    from codegen.spec.variant import controller_variant
+
+    path = tmp_path_factory.mktemp("hom") / "unicycle_hom.toml"
+    path.write_text(controller_variant("unicycle", "hom", kinematic="homogeneous"))
+    law = control_law(codegen.derive(codegen.load_model(path)))
+    des = design_from(law)
+    return des, build_casadi(des, "unicycle_hom").functions["controller"]
+
+
+def test_homogeneous_law_matches_an_independent_evaluation(homogeneous):
+    """u_d by hand in numpy, u̇_d by the complex-step derivative along (Ż, 1): independent
+    of sympy's chain rule; everything after u_d is the paper's (24)-(33)."""
+    des, f = homogeneous
+    names, defaults = list(des.parameter_names), np.array(des.defaults)
+    assert [n for n in names if n.startswith("hom_")] == [
+        "hom_k", "hom_a", "hom_omega", "hom_eps", "hom_delta", "hom_lambda", "hom_U"]
+    rng = np.random.default_rng(11)
+    for i in range(N_POINTS):
+        p = defaults.copy() if i == 0 else _random_p(rng, names, defaults)
+        if i:
+            for nm, (lo, hi) in {"hom_k": (0.1, 2.0), "hom_a": (0.5, 4.0),
+                                 "hom_omega": (0.3, 2.0), "hom_eps": (0.05, 1.0),
+                                 "hom_delta": (0.1, 1.0), "hom_lambda": (0.5, 3.0),
+                                 "hom_U": (0.5, 3.0)}.items():
+                p[names.index(nm)] = rng.uniform(lo, hi)
+        t, q, v, th, ew = _random_state(rng)
+        got = dict(zip(CONTROLLER_OUT, (np.array(x).ravel() for x in f(t, q, v, th, ew, p)),
+                       strict=True))
+        exp = dict(zip(CONTROLLER_OUT, hw.controller(t, q, v, th, ew, _gains(names, p),
+                                                     hom=hw.Homogeneous.from_p(names, p)),
+                       strict=True))
+        for k in CONTROLLER_OUT:
+            err = _rel(got[k], exp[k])
+            assert err <= 1e-9, f"{k} at t={t}, q={q}, v={v}, p={p}: {got[k]} vs {exp[k]}"
+
+
+def test_homogeneous_law_is_homogeneous_of_degree_one(homogeneous):
+    """u_d(Δ_λ X, t) = λ u_d(X, t) for the dilation with weights (1, 2, 1)."""
+    des, f = homogeneous
+    p = np.array(des.defaults)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        t, q, v, th, ew = _random_state(rng)
+        z = hw.chained(q)
+        lam = rng.uniform(0.1, 3.0)
+        zl = z * np.array([lam, lam**2, lam])
+        ud = hw.homogeneous_ud(z, t, hw.Homogeneous.from_p(des.parameter_names, p))
+        udl = hw.homogeneous_ud(zl, t, hw.Homogeneous.from_p(des.parameter_names, p))
+        assert np.allclose(udl, lam * ud, rtol=1e-12, atol=1e-14)
+        # the generated u_d at a q with these chained coordinates
+        th_l = zl[0]
+        ql = np.array([zl[1] * np.sin(th_l) + zl[2] * np.cos(th_l),
+                       -zl[1] * np.cos(th_l) + zl[2] * np.sin(th_l), th_l])
+        got = np.array(f(t, ql, v, th, ew, p)[2]).ravel()
+        assert np.allclose(got, udl, rtol=1e-10, atol=1e-12)

@@ -183,3 +183,41 @@ def test_cli_goal(shared_package):
         bad = subprocess.run([*cli, "--goal", arg], capture_output=True, text=True, timeout=120)
         assert bad.returncode == 2 and bad.stderr.startswith(msg), bad.stderr
         assert "Traceback" not in bad.stderr
+
+
+#: (T, tolerance of |q(T) - goal_q|) by the longest chain N: measured with
+#: ``python bench/laws.py`` (README), with margin; longer chains converge more slowly
+HOM_GOAL_RUN = {2: (30.0, 1e-3), 3: (60.0, 0.05), 4: (60.0, 0.3)}
+
+
+@pytest.fixture(scope="session")
+def hom_package(tmp_path_factory):
+    """``hom_package(name)``: the bundled model with kinematic = "homogeneous", generated
+    once per session."""
+    from codegen.pipeline import GenerateConfig, generate
+    from codegen.spec.variant import controller_variant
+
+    base = tmp_path_factory.mktemp("hom")
+    cache = {}
+
+    def get(name: str):
+        if name not in cache:
+            spec = base / f"{name}_hom.toml"
+            spec.write_text(controller_variant(name, "hom", kinematic="homogeneous"))
+            cache[name] = import_package(generate(codegen.load_model(spec),
+                                                  GenerateConfig(out=base)).path)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", PLANAR)
+def test_homogeneous_law_reaches_a_goal_from_rest_at_the_origin(hom_package, name):
+    pkg = hom_package(name)
+    N = max(len(c) for c in pkg.metadata["chains"])
+    T, tol = HOM_GOAL_RUN[N]
+    goal = dict(zip(pkg.metadata["goal"]["keys"], (0.5, -0.3, 0.2), strict=True))
+    res = pkg.simulate(q0=np.zeros(pkg.N_Q), goal=goal, T=T)
+    err = np.linalg.norm(res["q"] - pkg.goal_q(goal), axis=1)
+    assert err[-1] <= tol, (name, err[0], err[-1])
+    assert err[-1] < 0.1 * err[0], (name, err[0], err[-1])

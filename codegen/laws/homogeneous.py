@@ -52,11 +52,19 @@ class HomogeneousGains:
 
 
 def default_gains(lengths: tuple[int, ...]) -> dict[str, float]:
-    """The measured defaults for chains of these lengths N_j (README, bench/laws.py)."""
+    """The defaults for chains of these lengths N_j, chosen by scans of the dynamic closed
+    loop of the bundled models (a, λ, ε, ω, U, k on a grid; README, bench/laws.py): N = 2
+    converges fastest with a sharp switch (ε = 0.1) and λ = 2; longer chains need a softer
+    switch, a smaller λ and a slower oscillation to stay inside the chained form's domain."""
     N = max(lengths)
-    return {"k": 0.5, "a": float(min(max(2, N), 4)), "omega": 1.0 if N <= 3 else 0.5,
-            "eps": 0.1, "delta": 0.3, "lambda": 2.0,
-            "U": 1.0 if N <= 3 else (2.0 if N == 4 else 3.0)}
+    if N <= 2:
+        return {"k": 0.5, "a": 2.0, "omega": 1.0, "eps": 0.1, "delta": 0.3, "lambda": 2.0,
+                "U": 1.0}
+    if N == 3:
+        return {"k": 0.5, "a": 2.0, "omega": 0.5, "eps": 1.0, "delta": 0.3, "lambda": 1.0,
+                "U": 1.0}
+    return {"k": 0.25, "a": 2.0, "omega": 0.5, "eps": 0.3, "delta": 0.3, "lambda": 1.0,
+            "U": 1.0}
 
 
 def homogeneous_gains(spec: HomogeneousSpec, lengths: tuple[int, ...],
