@@ -9,14 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import GENERATED_MODELS
 
 import codegen
 from codegen.errors import SpecError
 from codegen.laws.goal import goal_frame, invariance
 from codegen.spec.schema import Planar
 from codegen.tools.simulate import import_package
-
-from conftest import GENERATED_MODELS
 
 REPO = Path(__file__).resolve().parent.parent
 PLANAR = [n for n in GENERATED_MODELS if codegen.load_model(n).planar is not None]
