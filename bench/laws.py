@@ -4,8 +4,8 @@ For each model, the spec as bundled (the paper's u_d (23)) and its variant with
 ``[controller] kinematic = "homogeneous"`` (codegen/laws/homogeneous.py) are generated and
 run on the spec's default case (its Z0 or q0, the paper's disturbance on, RK4 at the
 spec's dt, T = 30 s). For models with planar symmetry, the homogeneous law also drives
-from q = 0 to a goal pose (2, -1, 0.5) for 30 s, disturbance on; the final pose error
-is |q(T) - goal_q|. Writes JSON and the ablation figure of the unicycle.
+from q = 0 to a goal pose (2, -1, 0.5) for 30 s and to the tests' (0.5, -0.3, 0.2) for
+30 s (chains of length 2) or 60 s, disturbance on; the final pose error is |q(T) - goal_q|. Writes JSON and the ablation figure of the unicycle.
 
     python bench/laws.py [--models unicycle car ...] [--out bench/results/laws.json]
                          [--figure docs/laws_unicycle.png]
@@ -26,6 +26,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 GOAL = (2.0, -1.0, 0.5)
+#: the tests' goal (tests/test_goal.py), and its horizon by the longest chain N
+NEAR_GOAL = (0.5, -0.3, 0.2)
+NEAR_T = {2: 30.0, 3: 60.0, 4: 60.0}
 
 
 def _package(target: str, variant: bool, out: Path):
@@ -66,6 +69,14 @@ def measure(name: str, out: Path) -> dict:
                 q_end = res["_trace"]["q"][-1]
                 res["goal_error"] = float(np.linalg.norm(q_end - pkg.goal_q(goal)))
             row["goal"] = res
+            N = max(len(c) for c in pkg.metadata["chains"])
+            near = dict(zip(pkg.metadata["goal"]["keys"], NEAR_GOAL, strict=True))
+            res = _run(pkg, q0=np.zeros(pkg.N_Q), goal=near, T=NEAR_T.get(N, 60.0))
+            if "diverged" not in res:
+                res["goal_error"] = float(np.linalg.norm(res["_trace"]["q"][-1]
+                                                         - pkg.goal_q(near)))
+                res["T"] = NEAR_T.get(N, 60.0)
+            row["near_goal"] = res
     return row
 
 

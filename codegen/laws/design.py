@@ -90,6 +90,9 @@ class LawDesign:
     #: the entries of p that bound |τ_i| (``[controller] tau_limit``): τ is clipped and the
     #: controller states are frozen while it is (empty: no limit)
     tau_limit: tuple[sp.Symbol, ...] = ()
+    #: False for a law that is not differentiable at the target (the homogeneous u_d):
+    #: the step size is then estimated near the target instead of at it
+    smooth_at_target: bool = True
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -53,6 +53,8 @@ RK4_IMAG_LIMIT = 2.0 * math.sqrt(2.0)
 EULER_LIMIT = 2.0
 #: times at which the Jacobian is evaluated at the target (the heat function depends on t)
 TARGET_TIMES = tuple(2.0 * math.pi * k / 8 for k in range(8))
+#: for a law not differentiable at the target: the Jacobian at q* + NEAR_TARGET (q0 - q*)
+NEAR_TARGET = 0.01
 #: the closed-loop check's horizon (s), or the spec's T when shorter
 CHECK_T = 2.0
 #: a state entry beyond this counts as divergence (as in the generated ``simulate``)
@@ -184,6 +186,8 @@ def default_case(d: Derivation, law: LawDesign, cm: CasadiModel) -> Case:
         q0 = q_from_Z(cm, Z0, p)
     v0 = np.array(sim.v0, dtype=float) if sim.v0 is not None else np.zeros(cm.m)
     q_star = q_from_Z(cm, np.zeros(cm.n), p)
+    if not law.smooth_at_target:  # no Jacobian at the target itself: a point close to it
+        q_star = q_star + NEAR_TARGET * (q0 - q_star)
     return Case(x0=np.concatenate([q0, v0, init]),
                 x_target=np.concatenate([q_star, np.zeros(cm.m), init]),
                 theta=theta, p=p, dt=float(sim.dt), T=float(sim.T))
@@ -292,9 +296,11 @@ def estimate_step_size(d: Derivation, law: LawDesign, cm: CasadiModel | None = N
     cm_s = cm if smooth is law else build_casadi(smooth, d.spec.name)
     J = closed_loop_jacobian(cm_s)
     case = default_case(d, law, cm)
+    target = ("the target" if law.smooth_at_target else
+              f"q* + {NEAR_TARGET:g} (q0 - q*) (the law is not differentiable at the target)")
     points = (
         _point("the initial state", J, (0.0,), case.x0, case),
-        _point("the target", J, TARGET_TIMES, case.x_target, case),
+        _point(target, J, TARGET_TIMES, case.x_target, case),
     )
     return StepSize(switching=smooth.switching, phi=float(case.p[law.parameter_names.index("phi")]),
                     points=points, dt_rk4=round_down(min(pt.dt_rk4 for pt in points)),

@@ -83,6 +83,7 @@ def design_from(law: ControlLaw) -> LawDesign:
     return LawDesign(kind="paper", derivation=d, t=law.t, parameters=params, states=states,
                      program=tuple(lets), monitor=monitor, outputs=outs, goal=goal,
                      tau_limit=tuple(par.symbol for par in limits),
+                     smooth_at_target=law.gains.homogeneous is None,
                      checks=checks, switching=law.switching, reported=("s", "u_d"),
                      runtime=Path(__file__).with_name("runtime.py"),
                      smoothing=_smoothed if law.switching == "sign" else None, detail=law)
