@@ -221,3 +221,12 @@ def test_homogeneous_law_reaches_a_goal_from_rest_at_the_origin(hom_package, nam
     err = np.linalg.norm(res["q"] - pkg.goal_q(goal), axis=1)
     assert err[-1] <= tol, (name, err[0], err[-1])
     assert err[-1] < 0.1 * err[0], (name, err[0], err[-1])
+
+
+@pytest.mark.parametrize("name", ["goal_x", "hom_a", "tau_limit1"])
+def test_known_constants_cannot_take_the_new_runtime_parameter_names(tmp_path, name):
+    base = (REPO / "codegen" / "models" / "unicycle.toml").read_text()
+    f = tmp_path / "clash.toml"
+    f.write_text(base.replace("[parameters.known]\n", f"[parameters.known]\n{name} = 1.0\n"))
+    with pytest.raises(SpecError, match=rf"parameters.known: '{name}' is also a gain"):
+        codegen.load_model(f)

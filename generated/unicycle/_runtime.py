@@ -225,8 +225,11 @@ def goal_params(goal: Any) -> dict[str, float]:
 
 def goal_q(goal: Any = None, p: Any = None) -> np.ndarray:
     """The target pose of ``goal`` in world coordinates: the spec's chained origin moved by
-    the goal's rigid motion (for the unicycle, (x, y, theta) of the goal itself)."""
-    pv = params(p, **goal_params({} if goal is None else goal))
+    the goal's rigid motion (for the unicycle, (x, y, theta) of the goal itself); without
+    ``goal``, the goal held in ``p``."""
+    if GOAL is None:
+        goal_params(goal)  # the one-line refusal
+    pv = params(p, **({} if goal is None else goal_params(goal)))
     return np.asarray(functions["goal_q"](p=pv)["q"], dtype=float).reshape(-1)
 
 
