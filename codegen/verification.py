@@ -32,7 +32,7 @@ def verify(spec: ModelSpec | str, chained: str = "spec", *,
     >>> v.ok
     True
     >>> [c.name for c in v.checks][-3:]
-    ['skew-symmetric chained form (20)', 'step size (fastest closed-loop time constant)', 'closed loop: V (40) decreases']
+    ['goal pose is the chained origin: X = 0 there', 'step size (fastest closed-loop time constant)', 'closed loop: V (40) decreases']
     """
     from codegen.numeric.stepsize import step_checks
     from codegen.pipeline import law_stage
