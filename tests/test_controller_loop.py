@@ -157,8 +157,8 @@ int main(void) {
 """
 
 
-@pytest.mark.skipif(CC is None, reason="no C compiler 'cc' on PATH")
 def test_c_goal_and_monitoring_equal_python(pkg, shared_package, tmp_path):
+    assert CC is not None, "no C compiler 'cc' on PATH"
     d = shared_package("unicycle")
     (tmp_path / "goal.c").write_text(C_GOAL)
     exe = tmp_path / "goal"
