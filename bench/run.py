@@ -53,6 +53,7 @@ TARGETS = {
                                       "us/step", "max"),
     "speedup_vs_numpy": ("speed-up of generated vs numpy RK4 loop", 1000.0, "x", "min"),
     "controller_step_us": ("Controller.step", 1.0, "us/call", "max"),
+    "plant_rhs_ratio": ("Plant.rhs / hand buffer wrapper (same run)", 1.5, "x", "max"),
     "generate_unicycle_s": ("unicycle spec -> compiled package", 3.0, "s", "max"),
     "generate_two_trailers_s": ("two-trailer (n = 5) spec -> compiled package", 30.0, "s",
                                 "max"),
@@ -502,8 +503,51 @@ def section_controller(pkg, pkg_dir: Path, quick: bool) -> dict:
     text = table("2. controller call from Python (unicycle)",
                  ["call", "calls", "us/call", "x Controller.step"], rows,
                  f"min over {reps} repeats of timeit; numpy float64 arguments.")
-    return {"table": text, "us_per_call": res,
-            "controller_step_us": res["Controller.step(t, q, v, dt)"]}
+    plant_rows, plant_res = _plant_calls(pkg, q, v, per_call, n_step, n_plain)
+    text += "\n" + table("2b. plant call from Python (unicycle): rhs for your own integrator",
+                         ["call", "calls", "us/call", "x hand buffer wrapper"], plant_rows,
+                         "the same run; the baseline binds the buffers once and copies "
+                         "q, v, tau in through memoryviews and qdot, vdot out.")
+    return {"table": text, "us_per_call": {**res, **plant_res},
+            "controller_step_us": res["Controller.step(t, q, v, dt)"],
+            "plant_rhs_ratio": plant_res["Plant.rhs(q, v, tau)"]
+            / plant_res["hand buffer wrapper (baseline)"]}
+
+
+def _plant_calls(pkg, q, v, per_call, n_fast: int, n_plain: int):
+    """Plant.rhs against a minimal hand-written buffer wrapper and the plain call."""
+    f = pkg.functions["plant"]
+    plant = pkg.Plant()
+    tau = np.array([0.1, -0.05])
+    buf, ev = f.buffer()
+    arrays = [np.zeros(3), np.zeros(2), np.zeros(2), np.zeros(2), pkg.THETA_TRUE.copy(),
+              pkg.params(), np.zeros(3), np.zeros(2)]
+    views = [memoryview(a) for a in arrays]
+    for i in range(6):
+        buf.set_arg(i, views[i])
+    for i in range(2):
+        buf.set_res(i, views[6 + i])
+    qm, vm, tm = views[0], views[1], views[2]
+
+    def hand():
+        qm[:] = q
+        vm[:] = v
+        tm[:] = tau
+        ev()
+        return arrays[6].copy(), arrays[7].copy()
+
+    d0, th, p = np.zeros(2), pkg.THETA_TRUE, pkg.params()
+    spec = [("hand buffer wrapper (baseline)", hand, n_fast),
+            ("Plant.rhs(q, v, tau)", lambda: plant.rhs(q, v, tau), n_fast),
+            ('functions["plant"](q, v, tau, d, theta, p)', lambda: f(q, v, tau, d0, th, p),
+             n_plain)]
+    res, rows, base = {}, [], None
+    for label, fn, number in spec:
+        us = per_call(fn, number)
+        base = base or us
+        res[label] = us
+        rows.append([label, number, us, us / base])
+    return rows, res
 
 
 # ----------------------------------------------------------------------------- section 3
@@ -898,6 +942,7 @@ def main(argv: list[str] | None = None) -> int:
             r = section_controller(pkg, pkg_dir, args.quick)
             out["sections"]["controller"] = r
             verdicts.append(verdict("controller_step_us", r["controller_step_us"]))
+            verdicts.append(verdict("plant_rhs_ratio", r["plant_rhs_ratio"]))
         if "3" in only:
             r = section_generation(args.quick)
             out["sections"]["generation"] = r

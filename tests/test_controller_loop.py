@@ -176,3 +176,54 @@ def test_c_goal_and_monitoring_equal_python(pkg, shared_package, tmp_path):
         last = ctl.last
         want = [*tau, *last.Z, *last.u_d, *last.s, last.V2, float(last.saturated)]
         assert np.allclose(row[2:], want, rtol=1e-12, atol=1e-15), (row, want)
+
+
+def test_plant_rhs_equals_the_plant_function(pkg):
+    plant = pkg.Plant()
+    rng = np.random.default_rng(4)
+    p = pkg.params()
+    for _ in range(20):
+        q, v, tau = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        d = rng.uniform(-0.1, 0.1, 2)
+        for dist in (None, d):
+            qdot, vdot = plant.rhs(q, v, tau, dist)
+            ref = pkg.functions["plant"](q=q, v=v, tau=tau, d=np.zeros(2) if dist is None
+                                         else dist, theta=pkg.THETA_TRUE, p=p)
+            assert np.array_equal(qdot, _v(ref["qdot"])) and np.array_equal(vdot, _v(ref["vdot"]))
+    # lists and other dtypes take the slow path with the same result
+    a = plant.rhs([0.1, 0.2, 0.3], (0.5, 0.1), np.array([1, 2]))
+    b = plant.rhs(np.array([0.1, 0.2, 0.3]), np.array([0.5, 0.1]), np.array([1.0, 2.0]))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    plant.theta = [2.0, 1.0]  # twice the mass: half the forward acceleration
+    slow = plant.rhs(np.zeros(3), np.zeros(2), np.array([1.0, 1.0]))[1]
+    plant.theta = pkg.THETA_TRUE
+    fast = plant.rhs(np.zeros(3), np.zeros(2), np.array([1.0, 1.0]))[1]
+    assert slow[0] == pytest.approx(fast[0] / 2, rel=1e-15)
+    with pytest.raises(ValueError, match=r"^unicycle: rhs needs q with 3, v with 2 and tau "
+                                         r"with 2 numbers"):
+        plant.rhs("abc", [0, 0], [0, 0])
+    with pytest.raises(ValueError, match="theta must have 2 entries"):
+        pkg.Plant(theta=[1.0])
+
+
+def test_plant_drives_scipy_like_integration_to_the_compiled_loop(pkg):
+    """RK4 in Python with Plant.rhs and Controller.step (tau held over the step) equals
+    simulate(sampled=True) without disturbance: the same arithmetic."""
+    plant, ctl = pkg.Plant(), pkg.Controller()
+    res = pkg.simulate(T=0.2, dt=1e-3, disturbance=None, sampled=True)
+    q, v = res["q"][0].copy(), res["v"][0].copy()
+    for k in range(200):
+        tau = ctl.step(k * 1e-3, q, v, 1e-3)
+        h = 1e-3
+
+        def f(qq, vv):
+            return plant.rhs(qq, vv, tau)
+
+        k1 = f(q, v)
+        k2 = f(q + h / 2 * k1[0], v + h / 2 * k1[1])
+        k3 = f(q + h / 2 * k2[0], v + h / 2 * k2[1])
+        k4 = f(q + h * k3[0], v + h * k3[1])
+        q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    assert np.allclose(q, res["q"][-1], rtol=1e-9, atol=1e-12)
+    assert np.allclose(v, res["v"][-1], rtol=1e-9, atol=1e-12)

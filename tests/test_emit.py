@@ -123,9 +123,9 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         blob = _decode_casadi(raw) if rel.endswith(".casadi") else raw
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
-    # __init__.py, _runtime.py, _controller.py, _law.py, two CasADi C files, controller
-    # .c/.h, main.c
-    assert n_text == 9
+    # __init__.py, _runtime.py, _controller.py, _plant.py, _law.py, two CasADi C files,
+    # controller .c/.h, main.c
+    assert n_text == 10
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 
@@ -626,7 +626,7 @@ def test_simulate_equals_a_loop_of_sim_steps(pkg):
 def test_generated_init_has_no_generator_imports(pkg_dir):
     """The package's modules import the standard library, numpy and casadi only (and one
     another: ``from . import _law``), never the generator."""
-    for rel in ("__init__.py", "_runtime.py", "_controller.py", "_law.py"):
+    for rel in ("__init__.py", "_runtime.py", "_controller.py", "_plant.py", "_law.py"):
         src = (pkg_dir / rel).read_text()
         imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*|\.)", src))
         assert imports <= {"__future__", "collections", "json", "math", "os", "sys",

@@ -14,7 +14,7 @@ import pytest
 
 import codegen.laws.paper.runtime as law_runtime
 from codegen.backends.c import controller_states, step_bindings
-from codegen.backends.python import CONTROLLER, RUNTIME
+from codegen.backends.python import CONTROLLER, PLANT, RUNTIME
 from codegen.errors import GenerationError
 from codegen.tools.simulate import import_package
 
@@ -34,7 +34,7 @@ LAW = Path(law_runtime.__file__)
 
 def test_runtime_is_ruff_clean():
     res = subprocess.run([sys.executable, "-m", "ruff", "check", str(RUNTIME), str(CONTROLLER),
-                          str(LAW)],
+                          str(PLANT), str(LAW)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
 
@@ -47,6 +47,7 @@ def test_runtime_type_checks(tmp_path):
     (pkg / "__init__.py").write_text("")
     shutil.copy(RUNTIME, pkg / "_runtime.py")
     shutil.copy(CONTROLLER, pkg / "_controller.py")
+    shutil.copy(PLANT, pkg / "_plant.py")
     shutil.copy(LAW, pkg / "_law.py")
     res = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
                           "--no-incremental", "pkg"],
@@ -68,8 +69,9 @@ def test_package_runtime_is_the_runtime_module_verbatim(unicycle_dir):
     assert _without_header(text) == RUNTIME.read_text(encoding="utf-8")
     law = (unicycle_dir / "_law.py").read_text(encoding="utf-8")
     assert _without_header(law) == LAW.read_text(encoding="utf-8")
-    ctl = (unicycle_dir / "_controller.py").read_text(encoding="utf-8")
-    assert _without_header(ctl) == CONTROLLER.read_text(encoding="utf-8")
+    for rel, src in (("_controller.py", CONTROLLER), ("_plant.py", PLANT)):
+        text = (unicycle_dir / rel).read_text(encoding="utf-8")
+        assert _without_header(text) == src.read_text(encoding="utf-8"), rel
 
 
 def test_init_renders_only_the_per_model_part(unicycle_dir):

@@ -4,6 +4,7 @@ Files: ``__init__.py`` (rendered from ``templates/python``: the per-model part, 
 header and the docstring), ``_runtime.py`` (:mod:`~codegen.backends.python.runtime`
 copied verbatim: the same code in every package, driven by the package's catalogue),
 ``_controller.py`` (:mod:`~codegen.backends.python.controller`, the controller loop),
+``_plant.py`` (:mod:`~codegen.backends.python.plant`, the plant for the user's integrator),
 ``metadata.json`` (:mod:`~codegen.backends.python.metadata`), and the CasADi C of every
 function of the catalogue in two translation units, compiled into ``NAME_functions.so``
 by :mod:`codegen.build`.
@@ -25,6 +26,8 @@ SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_
 RUNTIME = Path(__file__).with_name("runtime.py")
 #: the controller loop, copied into every package as ``_controller.py``
 CONTROLLER = Path(__file__).with_name("controller.py")
+#: the plant for the user's own integrator, copied into every package as ``_plant.py``
+PLANT = Path(__file__).with_name("plant.py")
 
 
 def runtime_source() -> str:
@@ -60,6 +63,7 @@ def render(inp: PackageInput) -> dict[str, str]:
         f"{TEMPLATES}/package_init.py.j2").render(**ctx)
     files["_runtime.py"] = shipped(header(spec, "#"), runtime_source())
     files["_controller.py"] = shipped(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
+    files["_plant.py"] = shipped(header(spec, "#"), PLANT.read_text(encoding="utf-8"))
     if inp.law.runtime is None:
         raise GenerationError("python backend", inp.law.kind,
                               "the law ships no runtime rules for its parameters")
