@@ -75,9 +75,14 @@ def package_input(d: Derivation, law: LawDesign, cm: CasadiModel, chunk: int = C
     from codegen.numeric.stepsize import estimate_step_size
 
     name = d.spec.name
-    cat = cm.catalogue({
+    loops = {
         "sim_chunk": chunked(cm.sim_step, f"{name}_sim_chunk", chunk),
-        "sim_chunk_sampled": chunked(cm.sim_step_sampled, f"{name}_sim_chunk_sampled", chunk)})
+        "sim_chunk_sampled": chunked(cm.sim_step_sampled, f"{name}_sim_chunk_sampled", chunk)}
+    for key in ("sim_step_z", "sim_step_sampled_z"):
+        if key in cm.functions:  # the lean loop in chained coordinates
+            ck = key.replace("sim_step", "sim_chunk")
+            loops[ck] = chunked(cm.functions[key], f"{name}_{ck}", chunk)
+    cat = cm.catalogue(loops)
     try:
         step_size = estimate_step_size(d, law, cm).as_metadata()
     except (ValueError, RuntimeError, ArithmeticError):

@@ -53,6 +53,28 @@ class Let:
 
 
 @dataclass(frozen=True)
+class ChainedLoop:
+    """The closed loop in chained coordinates x = [Z, u, controller states…], for a law
+    whose program needs q and v only to compute Z and u (T1 inverted in closed form).
+
+    - ``program``: the law's program after the lets that bind Z and u from q, v;
+    - ``monitor``: its monitor with M3 in (Z, u);
+    - ``Zdot`` (20), and the plant (21) ``M3``, ``C3``, ``G3``, ``B3`` in (Z, u);
+    - ``q_of_Z``: q (of the law's frame) in Z; v = ``T2`` u with T2 in q.
+    """
+
+    program: tuple[Let, ...]
+    monitor: tuple[Let, ...]
+    Zdot: sp.Matrix
+    M3: sp.Matrix
+    C3: sp.Matrix
+    G3: sp.Matrix
+    B3: sp.Matrix
+    q_of_Z: sp.Matrix
+    T2: sp.Matrix
+
+
+@dataclass(frozen=True)
 class LawDesign:
     """A control law for one derivation.
 
@@ -93,6 +115,8 @@ class LawDesign:
     #: False for a law that is not differentiable at the target (the homogeneous u_d):
     #: the step size is then estimated near the target instead of at it
     smooth_at_target: bool = True
+    #: the closed loop in chained coordinates (None: only the loop in q, v)
+    chained: ChainedLoop | None = None
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -124,4 +148,4 @@ class LawDesign:
         return dataclasses.replace(self, **changes)
 
 
-__all__ = ["ControllerState", "LawDesign", "Let", "Parameter"]
+__all__ = ["ChainedLoop", "ControllerState", "LawDesign", "Let", "Parameter"]

@@ -37,7 +37,9 @@ class GoalFrame:
     - ``keys``: the coordinate names of a goal pose (first position pair, first heading);
     - ``parameters``: ``goal_<key>`` entries of p, default 0;
     - ``frame``: q' = g⁻¹ q in q and the goal symbols, one entry per coordinate;
-    - ``world``: the target g q* in world coordinates, in the goal symbols.
+    - ``world``: the target g q* in world coordinates, in the goal symbols;
+    - ``unframe``: g q', the world q of a q' of the goal frame (the symbols of q standing
+      for q'): the inverse of ``frame``.
     """
 
     keys: tuple[str, str, str]
@@ -45,6 +47,7 @@ class GoalFrame:
     frame: tuple[sp.Expr, ...]
     world: tuple[sp.Expr, ...]
     checks: tuple[Check, ...]
+    unframe: tuple[sp.Expr, ...] = ()
 
 
 def goal_symbols(keys: tuple[str, ...]) -> tuple[sp.Symbol, ...]:
@@ -162,12 +165,15 @@ def goal_frame(d: Derivation) -> GoalFrame | None:
         world_of[y] = gy + s * star[x] + c * star[y]
     frame = tuple(frame_of.get(q, q) for q in d.q)
     world = tuple(world_of.get(q, sp.Integer(0)) for q in d.q)
+    moved = _motion(d, a, gx, gy)
+    unframe = tuple(moved.get(q, q) for q in d.q)
     origin = d.X.xreplace({q: star.get(q, 0) for q in d.q})
     st = zero_test(origin)
     params = tuple(Parameter(g.name, g, 0.0) for g in (gx, gy, a))
     checks = (inv, Check("goal pose is the chained origin: X = 0 there", st.ok, st.how,
                          st.offending))
-    return GoalFrame(keys=keys, parameters=params, frame=frame, world=world, checks=checks)
+    return GoalFrame(keys=keys, parameters=params, frame=frame, world=world, checks=checks,
+                     unframe=unframe)
 
 
 __all__ = ["CHECK", "GoalFrame", "goal_frame", "goal_symbols", "invariance",

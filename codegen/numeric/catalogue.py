@@ -98,10 +98,15 @@ class StateLayout:
     y: Layout
     #: the law's states, advanced by the controller (the blocks of x after q and v)
     controller: tuple[str, ...]
+    #: x = [Z, u, controller states…] of the loop in chained coordinates (``sim_chunk_z``)
+    x_z: Layout | None = None
 
     def as_metadata(self) -> dict:
-        return {"x": self.x.as_metadata(), "y": self.y.as_metadata(),
-                "controller": list(self.controller)}
+        out = {"x": self.x.as_metadata(), "y": self.y.as_metadata(),
+               "controller": list(self.controller)}
+        if self.x_z is not None:
+            out["x_z"] = self.x_z.as_metadata()
+        return out
 
 
 def port_sizes(f: ca.Function) -> dict:

@@ -53,6 +53,18 @@ def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
                        theta, P)
         return ca.vertcat(qd, vd, *[c[f"{n}_dot"] for n in names]), c
 
+    return rk4_functions(prefix, "", field, layout, (x, t, w, theta, P, h), function)
+
+
+def rk4_functions(prefix: str, suffix: str, field: Callable[..., tuple[ca.SX, dict]],
+                  layout: StateLayout, inputs: tuple, function: Callable[..., ca.Function],
+                  extra: dict[str, ca.SX] | None = None) -> tuple[ca.Function, ca.Function]:
+    """``sim_step{suffix}`` and ``sim_step_sampled{suffix}`` of the closed loop ``field``:
+    ``field(t, x)`` gives (x', the law's outputs), ``field(t, x, tau)`` the same with τ held;
+    ``extra`` are further outputs at (t, x) by name."""
+    x, t, w, theta, P, h = inputs
+    extra = extra or {}
+    names = layout.controller
     k1, c1 = field(t, x)
     y = ca.vertcat(*[c1[b.name] for b in layout.y.blocks])
     x_next = rk4(lambda tt, xx: field(tt, xx)[0], t, x, h, k1)
@@ -60,9 +72,11 @@ def closed_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
     nq = layout.x.size - sum(layout.x.block(n).size for n in names)
     xs_next = ca.vertcat(held[:nq], x[nq:] + h * k1[nq:])
     ins, names_in = [x, t, w, theta, P, h], ["x", "t", "w", "theta", "p", "h"]
-    return (function(f"{prefix}_sim_step", ins, [x_next, y], names_in, ["x_next", "y"]),
-            function(f"{prefix}_sim_step_sampled", ins, [xs_next, y], names_in,
-                     ["x_next", "y"]))
+    outs, names_out = list(extra.values()), ["x_next", "y", *extra]
+    return (function(f"{prefix}_sim_step{suffix}", ins, [x_next, y, *outs], names_in,
+                     names_out),
+            function(f"{prefix}_sim_step_sampled{suffix}", ins, [xs_next, y, *outs], names_in,
+                     names_out))
 
 
 def _translate_T2inv(des: LawDesign, q: ca.SX, P: ca.SX) -> ca.SX:
@@ -85,6 +99,17 @@ def chunked(step: ca.Function, name: str, K: int) -> ca.Function:
     th = ca.MX.sym("theta", step.size1_in(3))
     p = ca.MX.sym("p", step.size1_in(4))
     h = ca.MX.sym("h")
-    xs, ys = acc(x0, t, w, th, p, h)
-    return ca.Function(name, [x0, t, w, th, p, h], [xs, ys],
-                       ["x", "t", "w", "theta", "p", "h"], ["x_next", "y"])
+    outs = acc(x0, t, w, th, p, h)
+    return ca.Function(name, [x0, t, w, th, p, h], list(outs),
+                       ["x", "t", "w", "theta", "p", "h"], step.name_out())
+
+
+def solve_small(A: ca.SX, b: ca.SX) -> ca.SX:
+    """A⁻¹ b: in closed form for 1 × 1 and 2 × 2 (cheaper than a generic QR), else solve."""
+    if A.shape[0] == 1:
+        return b / A
+    if A.shape[0] > 2:
+        return ca.solve(A, b)
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det,
+                      (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)

@@ -8,6 +8,7 @@ the state layout x = [q, v, controller states…] comes from the law.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -23,7 +24,8 @@ from codegen.numeric.catalogue import (
     StateLayout,
     step_names,
 )
-from codegen.numeric.closed_loop import closed_loop_steps
+from codegen.numeric.chained_loop import chained_layout, chained_loop_steps, q_of_xz
+from codegen.numeric.closed_loop import closed_loop_steps, solve_small
 from codegen.symbolic.to_casadi import Translator
 
 
@@ -53,6 +55,8 @@ class CasadiModel:
     sim_step_sampled: ca.Function
     step: ca.Function
     layout: StateLayout
+    #: x = [Z, u, controller states…] of the loop in chained coordinates (None: no such loop)
+    layout_z: StateLayout | None
     n: int
     m: int
     r: int
@@ -135,7 +139,7 @@ def plant(des: LawDesign, q: ca.SX, v: ca.SX, tau: ca.SX, dist: ca.SX, theta: ca
     tr = translator(des, q, v, p, theta)
     S, M1, C1, G1, B1 = (tr.matrix(A) for A in (d.S, d.M1, d.C1, d.G1, d.B1))
     rhs = ca.mtimes(B1, tau) - ca.mtimes(C1, v) - G1 - dist
-    vdot = ca.solve(M1, rhs) if v.numel() > 2 else _solve2(M1, rhs)
+    vdot = solve_small(M1, rhs)
     return ca.mtimes(S, v), vdot
 
 
@@ -169,9 +173,17 @@ def build_casadi(des: LawDesign, prefix: str) -> CasadiModel:
     fns["spec_info"] = spec_info_function(prefix, d.spec.sha256, d.spec.controller.tau_max)
     sim_step, sim_sampled = closed_loop_steps(des, layout, prefix, controller, plant,
                                               _function)
+    layout_z = None
+    if des.chained is not None:  # the lean loop in chained coordinates (chained_loop.py)
+        layout_z = chained_layout(des, layout.y)
+        fns["sim_step_z"], fns["sim_step_sampled_z"] = chained_loop_steps(
+            des, layout_z, prefix, saturated, _function)
+        fns["q_of_xz"] = q_of_xz(des, layout_z, prefix, _function)
+        layout = dataclasses.replace(layout, x_z=layout_z.x)
     return CasadiModel(prefix=prefix, functions=fns, sim_step=sim_step,
                        sim_step_sampled=sim_sampled, step=step_function(des, sy, prefix),
-                       layout=layout, n=len(d.q), m=len(d.v), r=d.spec.r,
+                       layout=layout, layout_z=layout_z, n=len(d.q), m=len(d.v),
+                       r=d.spec.r,
                        p_theta=len(d.theta), n_phys=len(d.spec.unknown),
                        n_params=len(des.parameters))
 
@@ -182,8 +194,9 @@ def model_functions(des: LawDesign, sy: Symbols, prefix: str) -> dict[str, ca.Fu
     q, v, P, th = sy.q, sy.v, sy.p, sy.theta
     m = len(d.v)
     tr = translator(des, q, v, P, th)
+    tr_frame = translator(des, frame_q(des, q, P), v, P, th)  # u as the law sees it
     fns = {"u": _function(f"{prefix}_u", [q, v, P],
-                          [tr.matrix(d.chained_form.T2inv * sp.Matrix(d.v))],
+                          [tr_frame.matrix(d.chained_form.T2inv * sp.Matrix(d.v))],
                           ["q", "v", "p"], ["u"])}
     for key, A, ins in (("M3", d.M3, "q theta p"), ("C3", d.C3, "q v theta p"),
                         ("G3", d.G3, "q theta p"), ("B3", d.B3, "q p"),
@@ -293,14 +306,3 @@ def sha256_from_info(values: object) -> str:
 def _function(name: str, ins: list, outs: list, names_in: list, names_out: list) -> ca.Function:
     """A CasADi Function whose outputs went through common-subexpression elimination."""
     return ca.Function(name, ins, ca.cse(outs), names_in, names_out)
-
-
-def _solve2(A: ca.SX, b: ca.SX) -> ca.SX:
-    """Closed-form solve for a 2×2 (or 1×1) system: cheaper than a generic QR."""
-    if A.shape[0] == 1:
-        return b / A
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det,
-                      (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
-
-

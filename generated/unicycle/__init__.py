@@ -10,6 +10,7 @@ Needs only numpy and casadi.
 - ``metadata``: names, chains, parameter vector layout, spec hash, generator version.
 - ``Controller(p=None, theta_hat0=None, goal=None)``: the controller loop of a real robot;
   ``ctl.last`` holds the monitored values of its last step.
+- ``Plant(p=None, theta=None).rhs(q, v, tau, d=None)``: (qdot, vdot) for your own integrator.
 - ``simulate(q0, ...)``: the closed loop (fixed-step RK4) in compiled code.
 
 Every runtime parameter vector (``params``, ``Controller``, ``simulate``) must satisfy the
@@ -26,11 +27,12 @@ The code is in ``_runtime.py``, the same file in every package: it reads this pa
 import sys as _sys
 
 # a package imported anew (regenerated, reloaded) loads its runtime anew, not a cached one
-for _part in ("_runtime", "_law", "_controller"):
+for _part in ("_runtime", "_law", "_controller", "_plant"):
     _sys.modules.pop(f"{__name__}.{_part}", None)
 
 from ._runtime import *  # noqa: E402, F403 (functions, simulate, params, ...: __all__)
 from ._controller import Controller, Last  # noqa: E402, F401
+from ._plant import Plant  # noqa: E402, F401
 from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and status codes)
     MAX_BYTES,
     N_P,
@@ -51,4 +53,4 @@ from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and sta
     __all__,
 )
 
-__all__ = [*__all__, "Controller", "Last"]
+__all__ = [*__all__, "Controller", "Last", "Plant"]

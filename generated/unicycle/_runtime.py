@@ -59,6 +59,8 @@ def port(function: str, name: str, outputs: bool = False) -> dict[str, Any]:
 
 #: the slices of the closed-loop state x and output y by block name
 X_BLOCKS = block_slices(metadata["state_layout"]["x"])
+#: ... of x = [Z, u, controller states…] of the loop in chained coordinates (empty: none)
+X_Z_BLOCKS = block_slices(metadata["state_layout"].get("x_z", []))
 Y_BLOCKS = block_slices(metadata["state_layout"]["y"])
 #: the default start value of each controller state
 INITIAL = {b["name"]: np.array(b["initial"], dtype=float)
@@ -431,9 +433,10 @@ def _warn_step(dt: float, sampled: bool) -> None:
                       f"loop diverge; use dt <= {safe[1]:g}", stacklevel=3)
 
 
-def _divergence(t: float, x: np.ndarray, dt: float, sampled: bool) -> str:
+def _divergence(t: float, x: np.ndarray, dt: float, sampled: bool,
+                names: Sequence[str]) -> str:
     """The SimulationError text: time, every state by name, dt and the suggested dt."""
-    state = ", ".join(f"{nm}={val:.4g}" for nm, val in zip(metadata["state_names"], x, strict=True))
+    state = ", ".join(f"{nm}={val:.4g}" for nm, val in zip(names, x, strict=True))
     safe = _safe_step(sampled)
     if safe is None:
         advice = f"suggested dt = {dt / 10:.3g} (no safe step estimated)"
@@ -468,7 +471,7 @@ def _trajectories(t: np.ndarray, X: np.ndarray, Y: np.ndarray) -> dict[str, np.n
 def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, theta: Any = None,
              disturbance: Any = "paper", seed: int | None = None, p: Any = None,
              sampled: bool = False, theta_hat0: Any = None, Z0: Any = None,
-             max_bytes: Any = None, goal: Any = None) -> SimResult:
+             max_bytes: Any = None, goal: Any = None, coordinates: str = "q") -> SimResult:
     """Closed loop with fixed-step RK4, in compiled chunks (metadata['chunk'] steps).
 
     τ_d3 = ``disturbance``: ``"paper"`` (uniform in [-a, a] per component, held, seeded),
@@ -479,6 +482,8 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
     arrays would exceed ``max_bytes`` (default ``MAX_BYTES``, 2 GiB) is refused before
     anything is allocated. ``goal`` (see :func:`goal_params`) moves the target: q0 is in
     world coordinates, Z0 (and the spec's default start, given as Z0) in the goal's frame.
+    ``coordinates="z"`` integrates in chained coordinates (Z, u) where T1 inverts in closed
+    form (``X_Z_BLOCKS``; faster, the same trajectory up to rounding), then recovers q, v.
     """
     sim = metadata["simulation"]
     try:
@@ -497,36 +502,72 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
     v0 = np.zeros(N_V) if v0 is None else _vec(v0, N_V, "v0")
     th = THETA_TRUE if theta is None else _vec(theta, N_PHYS, "theta")
     th0 = None if theta_hat0 is None else _vec(theta_hat0, N_THETA, "theta_hat0")
-    K = metadata["chunk"]
     W = disturbance_signal(N, dt, seed, disturbance)
+    x0 = initial_state(q0, v0, theta_hat=th0)
+    th = np.array(th, dtype=float)
+    if coordinates == "q":
+        X, Y = _run_loop("", x0, N, dt, W, th, pv, sampled, metadata["state_names"])
+    elif coordinates == "z" and X_Z_BLOCKS:
+        X, Y = _run_loop("_z", _to_xz(x0, pv), N, dt, W, th, pv, sampled,
+                         [nm for b in metadata["state_layout"]["x_z"] for nm in b["names"]])
+    else:
+        raise ValueError(f"{_NAME}: coordinates must be 'q'" + (" or 'z'" if X_Z_BLOCKS else
+                         " (no closed loop in chained coordinates: T1 has no closed-form "
+                         "inverse)") + f", got {coordinates!r}")
+    return SimResult(**_trajectories(np.arange(N + 1) * dt, X, Y), disturbance=W, theta=th,
+                     p=pv, sampled=bool(sampled))
+
+
+def _to_xz(x: np.ndarray, pv: np.ndarray) -> np.ndarray:
+    """x = [q, v, states…] → [Z, u, states…] (the loop in chained coordinates)."""
+    q, v = x[X_BLOCKS["q"]], x[X_BLOCKS["v"]]
+    out = np.empty(x.size)
+    out[X_Z_BLOCKS["Z"]] = np.asarray(functions["Z"](q=q, p=pv)["Z"], dtype=float).ravel()
+    out[X_Z_BLOCKS["u"]] = np.asarray(functions["u"](q=q, v=v, p=pv)["u"], dtype=float).ravel()
+    for s in CONTROLLER_STATES:
+        out[X_Z_BLOCKS[s]] = x[X_BLOCKS[s]]
+    return out
+
+
+def _run_loop(suffix: str, x0: np.ndarray, N: int, dt: float, W: np.ndarray, th: np.ndarray,
+              pv: np.ndarray, sampled: bool, names: Sequence[str]
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The trajectory X = [q, v, states…] (N + 1 rows) and outputs Y of
+    ``sim_chunk{suffix}`` from x0; the loop in chained coordinates (suffix ``_z``) runs
+    its own state XZ and returns X from its ``xq`` output."""
+    K = metadata["chunk"]
     padded = -(-N // K) * K
     Wp = np.zeros((padded, _N_W))
     Wp[:N] = W
-    X = np.empty((padded + 1, NX))
+    X = np.empty((padded + 1, x0.size))
     Y = np.empty((padded + 1, NY))
-    X[0] = initial_state(q0, v0, theta_hat=th0)
+    XQ = np.empty((padded + 1, NX)) if suffix else X
+    X[0] = x0
     tk = np.arange(padded + 1) * dt
-    key = "sim_chunk_sampled" if sampled else "sim_chunk"
-    run = Bound(functions[key], key, theta=np.array(th, dtype=float), p=pv.copy(),
-                h=np.array([dt]))
+    key = ("sim_chunk_sampled" if sampled else "sim_chunk") + suffix
+    run = Bound(functions[key], key, theta=th, p=pv.copy(), h=np.array([dt]))
 
     # the buffers point straight into the trajectory arrays, chunk by chunk: no copies
     # (CasADi's column-major nx x K is numpy's row-major K x nx, and the rows are contiguous)
     def chunk(c: int) -> dict[str, np.ndarray]:
         sl = slice(c * K, (c + 1) * K)
-        return {"x": X[c * K], "t": tk[sl], "w": Wp[sl], "x_next": X[c * K + 1:(c + 1) * K + 1],
-                "y": Y[sl]}
+        out = {"x": X[c * K], "t": tk[sl], "w": Wp[sl], "x_next": X[c * K + 1:(c + 1) * K + 1],
+               "y": Y[sl]}
+        if suffix:
+            out["xq"] = XQ[sl]
+        return out
 
     for c, valid, bad in run_chunks(run, N, chunk):
         if bad:
             i = int(np.argmax(blown_up(X[c * K + 1:c * K + 1 + valid, None])))
-            raise SimulationError(_divergence(tk[c * K + i + 1], X[c * K + i + 1], dt, sampled))
-    X = X[:N + 1]
-    Y = Y[:N + 1]
-    Y[N] = _outputs(functions["sim_step"], x=X[N], t=tk[N], w=np.zeros(_N_W), theta=th, p=pv,
-                    h=0.0)["y"].reshape(-1)
-    return SimResult(**_trajectories(tk[:N + 1], X, Y), disturbance=W, theta=th, p=pv,
-                     sampled=bool(sampled))
+            raise SimulationError(_divergence(tk[c * K + i + 1], X[c * K + i + 1], dt, sampled,
+                                              names))
+    last = _outputs(functions["sim_step" + suffix], x=X[N], t=tk[N], w=np.zeros(_N_W),
+                    theta=th, p=pv, h=0.0)
+    Y[N] = last["y"].reshape(-1)
+    if suffix:
+        XQ[N] = last["xq"].reshape(-1)
+    return XQ[:N + 1], Y[:N + 1]
 
 
 __all__ = ["functions", "metadata", "compiled", "simulate", "params", "q_from_Z",

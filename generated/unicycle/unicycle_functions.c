@@ -31,6 +31,7 @@
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -47,6 +48,7 @@
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -99,7 +101,8 @@ static const casadi_int casadi_s4[3] = {1, 1, 1};
 static const casadi_int casadi_s5[13] = 
   {3, 3, 0, 2, 4, 7, 1, 2,
   1, 2, 0, 1, 2};
-static const casadi_int casadi_s6[3] = {32, 1, 1};
+static const casadi_int casadi_s6[3] = {9, 1, 1};
+static const casadi_int casadi_s7[3] = {32, 1, 1};
 
 /* unicycle_B3:(q[3],p[19])->(B3[2x2]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -1710,8 +1713,126 @@ CASADI_SYMBOL_EXPORT int unicycle_plant_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* unicycle_spec_info:()->(sha256[32],tau_max) */
+/* unicycle_q_of_xz:(x[9],p[19])->(q[3],v[2]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
+  a0=arg[0]? arg[0][1] : 0;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=sin(a1);
+  a3=(a0*a2);
+  a4=arg[0]? arg[0][2] : 0;
+  a5=cos(a1);
+  a6=(a4*a5);
+  a3=(a3+a6);
+  a6=arg[1]? arg[1][18] : 0;
+  a7=cos(a6);
+  a8=(a3*a7);
+  a4=(a4*a2);
+  a0=(a0*a5);
+  a4=(a4-a0);
+  a0=sin(a6);
+  a9=(a4*a0);
+  a8=(a8-a9);
+  a9=arg[1]? arg[1][16] : 0;
+  a8=(a8+a9);
+  if (res[0]!=0) res[0][0]=a8;
+  a0=(a3*a0);
+  a7=(a4*a7);
+  a0=(a0+a7);
+  a7=arg[1]? arg[1][17] : 0;
+  a0=(a0+a7);
+  if (res[0]!=0) res[0][1]=a0;
+  a1=(a1+a6);
+  if (res[0]!=0) res[0][2]=a1;
+  a3=(a3*a2);
+  a4=(a4*a5);
+  a3=(a3-a4);
+  a4=arg[0]? arg[0][3] : 0;
+  a3=(a3*a4);
+  a5=arg[0]? arg[0][4] : 0;
+  a3=(a3+a5);
+  if (res[1]!=0) res[1][0]=a3;
+  if (res[1]!=0) res[1][1]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_q_of_xz(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f13(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_q_of_xz_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_q_of_xz_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_q_of_xz_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_q_of_xz_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_q_of_xz_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_q_of_xz_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_q_of_xz_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_q_of_xz_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_q_of_xz_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "v";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_q_of_xz_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_q_of_xz_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_q_of_xz_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_q_of_xz_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_spec_info:()->(sha256[32],tau_max) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3;
   a0=181.;
   if (res[0]!=0) res[0][0]=a0;
@@ -1780,7 +1901,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_spec_info(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_spec_info_checkout(void) {
@@ -1828,7 +1949,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     case 1: return casadi_s4;
     default: return 0;
   }
@@ -1851,7 +1972,7 @@ CASADI_SYMBOL_EXPORT int unicycle_spec_info_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* unicycle_step:(t,q[3],v[2],theta_hat[2],e_w[2],p[19],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -2111,7 +2232,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step_checkout(void) {
@@ -2210,7 +2331,7 @@ CASADI_SYMBOL_EXPORT int unicycle_step_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* unicycle_theta_base:(theta[2],p[19])->(theta_base[2]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -2220,7 +2341,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base_checkout(void) {
@@ -2293,27 +2414,41 @@ CASADI_SYMBOL_EXPORT int unicycle_theta_base_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* unicycle_u:(q[3],v[2],p[19])->(u[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1, a2, a3, a4;
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[1]? arg[1][1] : 0;
   if (res[0]!=0) res[0][0]=a0;
   a1=arg[1]? arg[1][0] : 0;
   a2=arg[0]? arg[0][1] : 0;
-  a3=arg[0]? arg[0][2] : 0;
+  a3=arg[2]? arg[2][17] : 0;
+  a2=(a2-a3);
+  a3=arg[2]? arg[2][18] : 0;
   a4=cos(a3);
-  a2=(a2*a4);
-  a4=arg[0]? arg[0][0] : 0;
-  a3=sin(a3);
-  a4=(a4*a3);
-  a2=(a2-a4);
-  a0=(a0*a2);
+  a5=(a2*a4);
+  a6=arg[0]? arg[0][0] : 0;
+  a7=arg[2]? arg[2][16] : 0;
+  a6=(a6-a7);
+  a7=sin(a3);
+  a8=(a6*a7);
+  a5=(a5-a8);
+  a8=arg[0]? arg[0][2] : 0;
+  a8=(a8-a3);
+  a3=cos(a8);
+  a5=(a5*a3);
+  a6=(a6*a4);
+  a2=(a2*a7);
+  a6=(a6+a2);
+  a8=sin(a8);
+  a6=(a6*a8);
+  a5=(a5-a6);
+  a0=(a0*a5);
   a1=(a1+a0);
   if (res[0]!=0) res[0][1]=a1;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u_checkout(void) {
@@ -2388,7 +2523,7 @@ CASADI_SYMBOL_EXPORT int unicycle_u_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* unicycle_v_of_qdot:(q[3],qdot[3],p[19])->(v[2]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=arg[0]? arg[0][2] : 0;
   a1=cos(a0);
@@ -2405,7 +2540,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot_checkout(void) {

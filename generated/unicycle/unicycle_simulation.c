@@ -24,6 +24,16 @@
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f14 CASADI_PREFIX(f14)
+#define casadi_f15 CASADI_PREFIX(f15)
+#define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -3140,6 +3150,3273 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_work_bytes(casadi_int *sz_ar
   return 0;
 }
 
+/* unicycle_sim_step_sampled_z:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8],xq[9]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[0]? arg[0][3] : 0;
+  a04=2.;
+  a04=(a01/a04);
+  a05=arg[3]? arg[3][0] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=arg[4]? arg[4][1] : 0;
+  a08=(a06+a07);
+  a09=arg[4]? arg[4][0] : 0;
+  a10=(a08/a09);
+  a11=5.0000000000000000e-01;
+  a12=(a11*a09);
+  a13=(a12/a07);
+  a14=arg[0]? arg[0][4] : 0;
+  a15=-2.;
+  a16=(a15*a06);
+  a17=arg[0]? arg[0][2] : 0;
+  a16=(a16*a17);
+  a18=arg[4]? arg[4][4] : 0;
+  a16=(a16*a18);
+  a19=arg[1]? arg[1][0] : 0;
+  a20=sin(a19);
+  a16=(a16*a20);
+  a21=arg[4]? arg[4][3] : 0;
+  a16=(a16-a21);
+  a16=(a14*a16);
+  a22=(a03*a17);
+  a23=casadi_sq(a06);
+  a15=(a15*a23);
+  a15=(a15*a18);
+  a15=(a15*a20);
+  a24=casadi_sq(a17);
+  a25=(a23+a24);
+  a26=(a25*a20);
+  a27=arg[4]? arg[4][2] : 0;
+  a28=(a00*a27);
+  a29=(a26-a28);
+  a30=(a29*a18);
+  a15=(a15-a30);
+  a15=(a22*a15);
+  a16=(a16+a15);
+  a15=(a03*a06);
+  a30=(a15*a27);
+  a30=(a30*a18);
+  a16=(a16+a30);
+  a30=(a06*a25);
+  a30=(a30*a18);
+  a19=cos(a19);
+  a30=(a30*a19);
+  a16=(a16-a30);
+  a25=(a25*a19);
+  a27=(a03*a27);
+  a25=(a25-a27);
+  a27=(a03+a28);
+  a27=(a27-a26);
+  a19=arg[4]? arg[4][6] : 0;
+  a30=(a27*a19);
+  a25=(a25-a30);
+  a21=(a17*a21);
+  a21=(a14+a21);
+  a30=arg[0]? arg[0][7] : 0;
+  a31=arg[4]? arg[4][8] : 0;
+  a31=(a30*a31);
+  a31=(a21-a31);
+  a32=arg[0]? arg[0][8] : 0;
+  a33=arg[4]? arg[4][9] : 0;
+  a33=(a32*a33);
+  a31=(a31-a33);
+  a29=(a06*a29);
+  a29=(a29*a18);
+  a31=(a31+a29);
+  a33=arg[4]? arg[4][7] : 0;
+  a34=(a31*a33);
+  a25=(a25-a34);
+  a34=(2.*a14);
+  a34=(a34*a17);
+  a34=(a34*a20);
+  a25=(a25+a34);
+  a34=(2.*a03);
+  a34=(a34*a06);
+  a34=(a34*a17);
+  a34=(a34*a20);
+  a25=(a25+a34);
+  a34=(a25*a06);
+  a16=(a16+a34);
+  a19=(a30*a19);
+  a34=(a26-a19);
+  a33=(a32*a33);
+  a34=(a34-a33);
+  a34=(a34-a28);
+  a34=(a03*a34);
+  a34=(a34*a17);
+  a16=(a16+a34);
+  a34=(a06*a16);
+  a20=arg[0]? arg[0][5] : 0;
+  a35=(a34*a20);
+  a36=casadi_fabs(a17);
+  a36=(a36/a18);
+  a37=arg[4]? arg[4][5] : 0;
+  a36=(a36+a37);
+  a37=arg[4]? arg[4][14] : 0;
+  a36=(a36*a37);
+  a19=(a03+a19);
+  a19=(a19+a33);
+  a19=(a19+a28);
+  a19=(a19-a26);
+  a26=casadi_sign(a19);
+  a26=(a36*a26);
+  a35=(a35-a26);
+  a26=arg[0]? arg[0][6] : 0;
+  a28=(a25*a26);
+  a35=(a35+a28);
+  a13=(a13*a35);
+  a28=-5.0000000000000000e-01;
+  a28=(a28*a09);
+  a33=(a06-a07);
+  a37=(a28*a33);
+  a37=(a37/a07);
+  a38=(a16*a20);
+  a21=(a21+a29);
+  a29=casadi_sign(a21);
+  a36=(a36*a29);
+  a38=(a38-a36);
+  a37=(a37*a38);
+  a13=(a13+a37);
+  a10=(a10*a13);
+  a33=(a33/a09);
+  a28=(a28/a07);
+  a28=(a28*a35);
+  a12=(a12*a08);
+  a12=(a12/a07);
+  a12=(a12*a38);
+  a28=(a28+a12);
+  a33=(a33*a28);
+  a10=(a10+a33);
+  a15=(a15*a17);
+  a15=(a15*a05);
+  a15=(a15*a03);
+  a10=(a10-a15);
+  a15=arg[2]? arg[2][0] : 0;
+  a10=(a10-a15);
+  a33=(a05*a10);
+  a12=(a06*a05);
+  a38=(a13/a09);
+  a08=(a28/a09);
+  a38=(a38+a08);
+  a08=(a22*a05);
+  a08=(a08*a03);
+  a08=(a38-a08);
+  a35=arg[2]? arg[2][1] : 0;
+  a08=(a08-a35);
+  a37=(a12*a08);
+  a33=(a33-a37);
+  a37=arg[3]? arg[3][1] : 0;
+  a36=(a05*a23);
+  a36=(a37+a36);
+  a29=(a36*a05);
+  a39=casadi_sq(a12);
+  a29=(a29-a39);
+  a33=(a33/a29);
+  a39=(a04*a33);
+  a39=(a03+a39);
+  a40=(2.*a39);
+  a40=(a03+a40);
+  a41=(a04*a22);
+  a41=(a06+a41);
+  a42=(a41+a07);
+  a42=(a42/a09);
+  a42=(a42*a13);
+  a43=(a41-a07);
+  a43=(a43/a09);
+  a43=(a43*a28);
+  a42=(a42+a43);
+  a43=(a39*a41);
+  a44=(a04*a14);
+  a44=(a17+a44);
+  a43=(a43*a44);
+  a43=(a43*a05);
+  a43=(a43*a39);
+  a42=(a42-a43);
+  a42=(a42-a15);
+  a43=(a05*a42);
+  a45=(a41*a05);
+  a44=(a39*a44);
+  a46=(a44*a05);
+  a46=(a46*a39);
+  a46=(a38-a46);
+  a46=(a46-a35);
+  a39=(a45*a46);
+  a43=(a43-a39);
+  a41=casadi_sq(a41);
+  a41=(a05*a41);
+  a41=(a37+a41);
+  a39=(a41*a05);
+  a47=casadi_sq(a45);
+  a39=(a39-a47);
+  a43=(a43/a39);
+  a47=(a04*a43);
+  a47=(a03+a47);
+  a48=(2.*a47);
+  a40=(a40+a48);
+  a48=(a04*a44);
+  a48=(a06+a48);
+  a49=(a48+a07);
+  a49=(a49/a09);
+  a49=(a49*a13);
+  a50=(a48-a07);
+  a50=(a50/a09);
+  a50=(a50*a28);
+  a49=(a49+a50);
+  a50=(a47*a48);
+  a08=(a36*a08);
+  a10=(a12*a10);
+  a08=(a08-a10);
+  a08=(a08/a29);
+  a29=(a04*a08);
+  a29=(a14+a29);
+  a10=(a04*a29);
+  a10=(a17+a10);
+  a50=(a50*a10);
+  a50=(a50*a05);
+  a50=(a50*a47);
+  a49=(a49-a50);
+  a49=(a49-a15);
+  a50=(a05*a49);
+  a51=(a48*a05);
+  a10=(a47*a10);
+  a52=(a10*a05);
+  a52=(a52*a47);
+  a52=(a38-a52);
+  a52=(a52-a35);
+  a47=(a51*a52);
+  a50=(a50-a47);
+  a48=casadi_sq(a48);
+  a48=(a05*a48);
+  a48=(a37+a48);
+  a47=(a48*a05);
+  a53=casadi_sq(a51);
+  a47=(a47-a53);
+  a50=(a50/a47);
+  a53=(a01*a50);
+  a53=(a03+a53);
+  a40=(a40+a53);
+  a40=(a02*a40);
+  a40=(a00+a40);
+  if (res[0]!=0) res[0][0]=a40;
+  a44=(2.*a44);
+  a22=(a22+a44);
+  a44=(2.*a10);
+  a22=(a22+a44);
+  a41=(a41*a46);
+  a45=(a45*a42);
+  a41=(a41-a45);
+  a41=(a41/a39);
+  a04=(a04*a41);
+  a04=(a14+a04);
+  a39=(a01*a04);
+  a39=(a17+a39);
+  a45=(a53*a39);
+  a22=(a22+a45);
+  a22=(a02*a22);
+  a22=(a06+a22);
+  if (res[0]!=0) res[0][1]=a22;
+  a29=(2.*a29);
+  a29=(a14+a29);
+  a04=(2.*a04);
+  a29=(a29+a04);
+  a48=(a48*a52);
+  a51=(a51*a49);
+  a48=(a48-a51);
+  a48=(a48/a47);
+  a47=(a01*a48);
+  a47=(a14+a47);
+  a29=(a29+a47);
+  a29=(a02*a29);
+  a29=(a17+a29);
+  if (res[0]!=0) res[0][2]=a29;
+  a43=(2.*a43);
+  a33=(a33+a43);
+  a50=(2.*a50);
+  a33=(a33+a50);
+  a10=(a01*a10);
+  a10=(a06+a10);
+  a50=(a10+a07);
+  a50=(a50/a09);
+  a50=(a50*a13);
+  a07=(a10-a07);
+  a07=(a07/a09);
+  a07=(a07*a28);
+  a50=(a50+a07);
+  a07=(a53*a10);
+  a07=(a07*a39);
+  a07=(a07*a05);
+  a07=(a07*a53);
+  a50=(a50-a07);
+  a50=(a50-a15);
+  a15=(a05*a50);
+  a07=(a10*a05);
+  a45=(a45*a05);
+  a45=(a45*a53);
+  a38=(a38-a45);
+  a38=(a38-a35);
+  a35=(a07*a38);
+  a15=(a15-a35);
+  a10=casadi_sq(a10);
+  a10=(a05*a10);
+  a10=(a37+a10);
+  a35=(a10*a05);
+  a45=casadi_sq(a07);
+  a35=(a35-a45);
+  a15=(a15/a35);
+  a33=(a33+a15);
+  a33=(a02*a33);
+  a33=(a03+a33);
+  if (res[0]!=0) res[0][3]=a33;
+  a41=(2.*a41);
+  a08=(a08+a41);
+  a48=(2.*a48);
+  a08=(a08+a48);
+  a10=(a10*a38);
+  a07=(a07*a50);
+  a10=(a10-a07);
+  a10=(a10/a35);
+  a08=(a08+a10);
+  a02=(a02*a08);
+  a02=(a14+a02);
+  if (res[0]!=0) res[0][4]=a02;
+  a34=(a34*a19);
+  a16=(a16*a21);
+  a34=(a34+a16);
+  a16=arg[4]? arg[4][15] : 0;
+  a34=(a34*a16);
+  a02=arg[4]? arg[4][10] : 0;
+  a34=(a34/a02);
+  a34=(a01*a34);
+  a34=(a20-a34);
+  if (res[0]!=0) res[0][5]=a34;
+  a25=(a25*a19);
+  a25=(a25*a16);
+  a16=arg[4]? arg[4][11] : 0;
+  a25=(a25/a16);
+  a25=(a01*a25);
+  a25=(a26-a25);
+  if (res[0]!=0) res[0][6]=a25;
+  a27=(a01*a27);
+  a27=(a30+a27);
+  if (res[0]!=0) res[0][7]=a27;
+  a01=(a01*a31);
+  a01=(a32+a01);
+  if (res[0]!=0) res[0][8]=a01;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a06;
+  if (res[1]!=0) res[1][2]=a17;
+  if (res[1]!=0) res[1][3]=a03;
+  if (res[1]!=0) res[1][4]=a14;
+  if (res[1]!=0) res[1][5]=a13;
+  if (res[1]!=0) res[1][6]=a28;
+  a28=(a11*a19);
+  a36=(a36*a19);
+  a13=(a12*a21);
+  a36=(a36+a13);
+  a28=(a28*a36);
+  a36=(a11*a21);
+  a12=(a12*a19);
+  a21=(a05*a21);
+  a12=(a12+a21);
+  a36=(a36*a12);
+  a28=(a28+a36);
+  a05=(a20-a05);
+  a05=casadi_sq(a05);
+  a05=(a11*a05);
+  a05=(a05*a02);
+  a28=(a28+a05);
+  a37=(a26-a37);
+  a37=casadi_sq(a37);
+  a37=(a11*a37);
+  a37=(a37*a16);
+  a28=(a28+a37);
+  a23=(a23*a18);
+  a24=(a24+a23);
+  a11=(a11*a24);
+  a11=(a11/a18);
+  a28=(a28+a11);
+  if (res[1]!=0) res[1][7]=a28;
+  a28=sin(a00);
+  a11=(a06*a28);
+  a18=cos(a00);
+  a24=(a17*a18);
+  a11=(a11+a24);
+  a24=arg[4]? arg[4][18] : 0;
+  a23=cos(a24);
+  a37=(a11*a23);
+  a17=(a17*a28);
+  a06=(a06*a18);
+  a17=(a17-a06);
+  a06=sin(a24);
+  a16=(a17*a06);
+  a37=(a37-a16);
+  a16=arg[4]? arg[4][16] : 0;
+  a37=(a37+a16);
+  if (res[2]!=0) res[2][0]=a37;
+  a06=(a11*a06);
+  a23=(a17*a23);
+  a06=(a06+a23);
+  a23=arg[4]? arg[4][17] : 0;
+  a06=(a06+a23);
+  if (res[2]!=0) res[2][1]=a06;
+  a00=(a00+a24);
+  if (res[2]!=0) res[2][2]=a00;
+  a11=(a11*a28);
+  a17=(a17*a18);
+  a11=(a11-a17);
+  a11=(a11*a03);
+  a11=(a11+a14);
+  if (res[2]!=0) res[2][3]=a11;
+  if (res[2]!=0) res[2][4]=a03;
+  if (res[2]!=0) res[2][5]=a20;
+  if (res[2]!=0) res[2][6]=a26;
+  if (res[2]!=0) res[2][7]=a30;
+  if (res[2]!=0) res[2][8]=a32;
+  return 0;
+}
+
+/* unicycle_sim_step_sampled_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+54, w01, *w02=w+63, *w03=w+65, w05, *w06=w+67, *w07=w+76, *w08=w+84, *w09=w+93, *w10=w+101, *w11=w+110;
+  casadi_real *w12=w+118, *w13=w+127, *w14=w+135, *w15=w+144, *w16=w+152, *w17=w+161, *w18=w+169, *w19=w+178, *w20=w+186, *w21=w+195, *w22=w+203, *w23=w+212;
+  casadi_real *w24=w+220, *w25=w+229, *w26=w+237;
+  const casadi_real **arg1=arg+6, *wr00, *wr04;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  w01 = arg[1] ? arg[1][0] : 0;
+  /* #2: @2 = input[2][0] */
+  casadi_copy(arg[2], 2, w02);
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  w05 = arg[5] ? arg[5][0] : 0;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 9, res[0]);
+  /* #8: @1 = input[1][1] */
+  w01 = arg[1] ? arg[1][1] : 0;
+  /* #9: @2 = input[2][1] */
+  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
+  /* #10: @3 = input[3][1] */
+  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
+  /* #11: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  /* #12: @5 = input[5][1] */
+  w05 = arg[5] ? arg[5][1] : 0;
+  /* #13: {@0, @9, @10} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #14: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+9);
+  /* #15: @1 = input[1][2] */
+  w01 = arg[1] ? arg[1][2] : 0;
+  /* #16: @2 = input[2][2] */
+  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
+  /* #17: @3 = input[3][2] */
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
+  /* #18: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  /* #19: @5 = input[5][2] */
+  w05 = arg[5] ? arg[5][2] : 0;
+  /* #20: {@6, @11, @12} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #21: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+18);
+  /* #22: @1 = input[1][3] */
+  w01 = arg[1] ? arg[1][3] : 0;
+  /* #23: @2 = input[2][3] */
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
+  /* #24: @3 = input[3][3] */
+  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
+  /* #25: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  /* #26: @5 = input[5][3] */
+  w05 = arg[5] ? arg[5][3] : 0;
+  /* #27: {@0, @13, @14} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #28: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+27);
+  /* #29: @1 = input[1][4] */
+  w01 = arg[1] ? arg[1][4] : 0;
+  /* #30: @2 = input[2][4] */
+  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
+  /* #31: @3 = input[3][4] */
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
+  /* #32: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  /* #33: @5 = input[5][4] */
+  w05 = arg[5] ? arg[5][4] : 0;
+  /* #34: {@6, @15, @16} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+36);
+  /* #36: @1 = input[1][5] */
+  w01 = arg[1] ? arg[1][5] : 0;
+  /* #37: @2 = input[2][5] */
+  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
+  /* #38: @3 = input[3][5] */
+  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
+  /* #39: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  /* #40: @5 = input[5][5] */
+  w05 = arg[5] ? arg[5][5] : 0;
+  /* #41: {@0, @17, @18} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #42: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+45);
+  /* #43: @1 = input[1][6] */
+  w01 = arg[1] ? arg[1][6] : 0;
+  /* #44: @2 = input[2][6] */
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
+  /* #45: @3 = input[3][6] */
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
+  /* #46: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  /* #47: @5 = input[5][6] */
+  w05 = arg[5] ? arg[5][6] : 0;
+  /* #48: {@6, @19, @20} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #49: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+54);
+  /* #50: @1 = input[1][7] */
+  w01 = arg[1] ? arg[1][7] : 0;
+  /* #51: @2 = input[2][7] */
+  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
+  /* #52: @3 = input[3][7] */
+  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
+  /* #53: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  /* #54: @5 = input[5][7] */
+  w05 = arg[5] ? arg[5][7] : 0;
+  /* #55: {@0, @21, @22} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+63);
+  /* #57: @1 = input[1][8] */
+  w01 = arg[1] ? arg[1][8] : 0;
+  /* #58: @2 = input[2][8] */
+  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
+  /* #59: @3 = input[3][8] */
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
+  /* #60: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  /* #61: @5 = input[5][8] */
+  w05 = arg[5] ? arg[5][8] : 0;
+  /* #62: {@6, @23, @24} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+72);
+  /* #64: @1 = input[1][9] */
+  w01 = arg[1] ? arg[1][9] : 0;
+  /* #65: @2 = input[2][9] */
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
+  /* #66: @3 = input[3][9] */
+  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
+  /* #67: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  /* #68: @5 = input[5][9] */
+  w05 = arg[5] ? arg[5][9] : 0;
+  /* #69: {@0, @25, @26} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #70: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+81);
+  /* #71: output[1][0] = @7 */
+  casadi_copy(w07, 8, res[1]);
+  /* #72: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 8, res[1]+8);
+  /* #73: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 8, res[1]+16);
+  /* #74: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 8, res[1]+24);
+  /* #75: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 8, res[1]+32);
+  /* #76: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 8, res[1]+40);
+  /* #77: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 8, res[1]+48);
+  /* #78: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 8, res[1]+56);
+  /* #79: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 8, res[1]+64);
+  /* #80: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 8, res[1]+72);
+  /* #81: output[2][0] = @8 */
+  casadi_copy(w08, 9, res[2]);
+  /* #82: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 9, res[2]+9);
+  /* #83: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 9, res[2]+18);
+  /* #84: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 9, res[2]+27);
+  /* #85: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 9, res[2]+36);
+  /* #86: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 9, res[2]+45);
+  /* #87: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 9, res[2]+54);
+  /* #88: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 9, res[2]+63);
+  /* #89: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 9, res[2]+72);
+  /* #90: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 9, res[2]+81);
+  return 0;
+}
+
+/* unicycle_sim_step_sampled_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+267, *w06=w+276, *w07=w+366, *w08=w+446, *w09=w+536, *w10=w+616, *w11=w+706, *w12=w+786, *w13=w+876, *w14=w+956, *w15=w+1046;
+  casadi_real *w16=w+1126, *w17=w+1216, *w18=w+1296, *w19=w+1386, *w20=w+1466, *w21=w+1556, *w22=w+1636, *w23=w+1726, *w24=w+1806, *w25=w+1896, *w26=w+1976;
+  const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 90, res[0]);
+  /* #8: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #9: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+10 : casadi_zeros;
+  /* #10: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
+  /* #11: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
+  /* #12: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  /* #13: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
+  /* #14: {@6, @9, @10} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+90);
+  /* #16: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #17: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
+  /* #18: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
+  /* #19: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
+  /* #20: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  /* #21: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
+  /* #22: {@6, @11, @12} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+180);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #25: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+30 : casadi_zeros;
+  /* #26: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  /* #27: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
+  /* #28: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  /* #29: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #30: {@6, @13, @14} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][3] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+270);
+  /* #32: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #33: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
+  /* #34: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
+  /* #35: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
+  /* #36: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  /* #37: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
+  /* #38: {@6, @15, @16} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #39: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+360);
+  /* #40: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #41: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+50 : casadi_zeros;
+  /* #42: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
+  /* #43: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
+  /* #44: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  /* #45: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
+  /* #46: {@6, @17, @18} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+450);
+  /* #48: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #49: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  /* #50: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
+  /* #51: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
+  /* #52: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  /* #53: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #54: {@6, @19, @20} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+540);
+  /* #56: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #57: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+70 : casadi_zeros;
+  /* #58: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
+  /* #59: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
+  /* #60: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  /* #61: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
+  /* #62: {@6, @21, @22} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+630);
+  /* #64: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #65: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
+  /* #66: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
+  /* #67: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
+  /* #68: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  /* #69: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
+  /* #70: {@6, @23, @24} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+720);
+  /* #72: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #73: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+90 : casadi_zeros;
+  /* #74: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #75: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #76: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  /* #77: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #78: {@6, @25, @26} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+810);
+  /* #80: output[1][0] = @7 */
+  casadi_copy(w07, 80, res[1]);
+  /* #81: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 80, res[1]+80);
+  /* #82: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 80, res[1]+160);
+  /* #83: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 80, res[1]+240);
+  /* #84: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 80, res[1]+320);
+  /* #85: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 80, res[1]+400);
+  /* #86: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 80, res[1]+480);
+  /* #87: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 80, res[1]+560);
+  /* #88: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 80, res[1]+640);
+  /* #89: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 80, res[1]+720);
+  /* #90: output[2][0] = @8 */
+  casadi_copy(w08, 90, res[2]);
+  /* #91: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 90, res[2]+90);
+  /* #92: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 90, res[2]+180);
+  /* #93: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 90, res[2]+270);
+  /* #94: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 90, res[2]+360);
+  /* #95: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 90, res[2]+450);
+  /* #96: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 90, res[2]+540);
+  /* #97: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 90, res[2]+630);
+  /* #98: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 90, res[2]+720);
+  /* #99: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 90, res[2]+810);
+  return 0;
+}
+
+/* unicycle_sim_step_sampled_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+2316, *w06=w+2325, *w07=w+3225, *w08=w+4025, *w09=w+4925, *w10=w+5725, *w11=w+6625, *w12=w+7425, *w13=w+8325, *w14=w+9125, *w15=w+10025;
+  casadi_real *w16=w+10825, *w17=w+11725, *w18=w+12525, *w19=w+13425, *w20=w+14225, *w21=w+15125, *w22=w+15925, *w23=w+16825, *w24=w+17625, *w25=w+18525, *w26=w+19325;
+  const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 900, res[0]);
+  /* #8: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #9: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
+  /* #10: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
+  /* #11: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
+  /* #12: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  /* #13: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
+  /* #14: {@6, @9, @10} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+900);
+  /* #16: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #17: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
+  /* #18: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
+  /* #19: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
+  /* #20: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  /* #21: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
+  /* #22: {@6, @11, @12} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+1800);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #25: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+300 : casadi_zeros;
+  /* #26: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
+  /* #27: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
+  /* #28: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  /* #29: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #30: {@6, @13, @14} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][3] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+2700);
+  /* #32: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #33: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
+  /* #34: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
+  /* #35: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
+  /* #36: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  /* #37: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
+  /* #38: {@6, @15, @16} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #39: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+3600);
+  /* #40: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #41: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+500 : casadi_zeros;
+  /* #42: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
+  /* #43: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
+  /* #44: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  /* #45: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
+  /* #46: {@6, @17, @18} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+4500);
+  /* #48: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #49: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
+  /* #50: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
+  /* #51: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
+  /* #52: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  /* #53: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #54: {@6, @19, @20} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+5400);
+  /* #56: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #57: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+700 : casadi_zeros;
+  /* #58: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
+  /* #59: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
+  /* #60: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  /* #61: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
+  /* #62: {@6, @21, @22} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+6300);
+  /* #64: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #65: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
+  /* #66: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
+  /* #67: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
+  /* #68: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  /* #69: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
+  /* #70: {@6, @23, @24} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+7200);
+  /* #72: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #73: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+900 : casadi_zeros;
+  /* #74: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #75: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #76: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  /* #77: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #78: {@6, @25, @26} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+8100);
+  /* #80: output[1][0] = @7 */
+  casadi_copy(w07, 800, res[1]);
+  /* #81: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 800, res[1]+800);
+  /* #82: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 800, res[1]+1600);
+  /* #83: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 800, res[1]+2400);
+  /* #84: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 800, res[1]+3200);
+  /* #85: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 800, res[1]+4000);
+  /* #86: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 800, res[1]+4800);
+  /* #87: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 800, res[1]+5600);
+  /* #88: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 800, res[1]+6400);
+  /* #89: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 800, res[1]+7200);
+  /* #90: output[2][0] = @8 */
+  casadi_copy(w08, 900, res[2]);
+  /* #91: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 900, res[2]+900);
+  /* #92: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 900, res[2]+1800);
+  /* #93: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 900, res[2]+2700);
+  /* #94: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 900, res[2]+3600);
+  /* #95: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 900, res[2]+4500);
+  /* #96: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 900, res[2]+5400);
+  /* #97: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 900, res[2]+6300);
+  /* #98: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 900, res[2]+7200);
+  /* #99: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 900, res[2]+8100);
+  return 0;
+}
+
+/* unicycle_sim_chunk_sampled_z:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+3, *rr, *w03=w+22725, *w04=w+22727, *w06=w+24727, w07, *w08=w+43727, *w09=w+44727, *w10=w+53727, *w11=w+61727;
+  const casadi_int *cii;
+  const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = repmat(@3, 1000) */
+  for (i=0;i<1000;++i) {
+    casadi_copy(w03, 2, w04+ i*2);
+  }
+  /* #5: @5 = input[4][0] */
+  wr05 = arg[4] ? arg[4] : casadi_zeros;
+  /* #6: @6 = repmat(@5, 1000) */
+  for (i=0;i<1000;++i) {
+    casadi_copy(wr05, 19, w06+ i*19);
+  }
+  /* #7: @7 = input[5][0] */
+  w07 = arg[5] ? arg[5][0] : 0;
+  /* #8: @8 = @7[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s0, rr=w08, cs=(&w07); cii!=casadi_s0+1000; ++cii) *rr++ = cs[*cii];
+  /* #9: {@9, @10, @11} = unicycle_sim_step_sampled_z_acc10_acc10_acc10(@0, @1, @2, @4, @6, @8) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=w04;
+  arg1[4]=w06;
+  arg1[5]=w08;
+  res1[0]=w09;
+  res1[1]=w10;
+  res1[2]=w11;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #10: output[0][0] = @9 */
+  casadi_copy(w09, 9000, res[0]);
+  /* #11: output[1][0] = @10 */
+  casadi_copy(w10, 8000, res[1]);
+  /* #12: output[2][0] = @11 */
+  casadi_copy(w11, 9000, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_sampled_z_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_sampled_z_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_sampled_z_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_chunk_sampled_z_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_chunk_sampled_z_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_sim_chunk_sampled_z_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_chunk_sampled_z_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "t";
+    case 2: return "w";
+    case 3: return "theta";
+    case 4: return "p";
+    case 5: return "h";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_chunk_sampled_z_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "y";
+    case 2: return "xq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_chunk_sampled_z_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    case 3: return casadi_s4;
+    case 4: return casadi_s5;
+    case 5: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_chunk_sampled_z_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    case 1: return casadi_s8;
+    case 2: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 70727;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 70727*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_sim_step_z:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8],xq[9]) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88, a89;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[0]? arg[0][3] : 0;
+  a04=2.;
+  a04=(a01/a04);
+  a05=arg[3]? arg[3][0] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=arg[4]? arg[4][1] : 0;
+  a08=(a06+a07);
+  a09=arg[4]? arg[4][0] : 0;
+  a10=(a08/a09);
+  a11=5.0000000000000000e-01;
+  a12=(a11*a09);
+  a13=(a12/a07);
+  a14=arg[0]? arg[0][4] : 0;
+  a15=-2.;
+  a16=(a15*a06);
+  a17=arg[0]? arg[0][2] : 0;
+  a16=(a16*a17);
+  a18=arg[4]? arg[4][4] : 0;
+  a16=(a16*a18);
+  a19=arg[1]? arg[1][0] : 0;
+  a20=sin(a19);
+  a16=(a16*a20);
+  a21=arg[4]? arg[4][3] : 0;
+  a16=(a16-a21);
+  a16=(a14*a16);
+  a22=(a03*a17);
+  a23=casadi_sq(a06);
+  a24=(a15*a23);
+  a24=(a24*a18);
+  a24=(a24*a20);
+  a25=casadi_sq(a17);
+  a26=(a23+a25);
+  a27=(a26*a20);
+  a28=arg[4]? arg[4][2] : 0;
+  a29=(a00*a28);
+  a30=(a27-a29);
+  a31=(a30*a18);
+  a24=(a24-a31);
+  a24=(a22*a24);
+  a16=(a16+a24);
+  a24=(a03*a06);
+  a31=(a24*a28);
+  a31=(a31*a18);
+  a16=(a16+a31);
+  a31=(a06*a26);
+  a31=(a31*a18);
+  a19=cos(a19);
+  a31=(a31*a19);
+  a16=(a16-a31);
+  a26=(a26*a19);
+  a31=(a03*a28);
+  a26=(a26-a31);
+  a31=(a03+a29);
+  a31=(a31-a27);
+  a32=arg[4]? arg[4][6] : 0;
+  a33=(a31*a32);
+  a26=(a26-a33);
+  a33=(a17*a21);
+  a33=(a14+a33);
+  a34=arg[0]? arg[0][7] : 0;
+  a35=arg[4]? arg[4][8] : 0;
+  a36=(a34*a35);
+  a36=(a33-a36);
+  a37=arg[0]? arg[0][8] : 0;
+  a38=arg[4]? arg[4][9] : 0;
+  a39=(a37*a38);
+  a36=(a36-a39);
+  a30=(a06*a30);
+  a30=(a30*a18);
+  a36=(a36+a30);
+  a39=arg[4]? arg[4][7] : 0;
+  a40=(a36*a39);
+  a26=(a26-a40);
+  a40=(2.*a14);
+  a40=(a40*a17);
+  a40=(a40*a20);
+  a26=(a26+a40);
+  a40=(2.*a03);
+  a40=(a40*a06);
+  a40=(a40*a17);
+  a40=(a40*a20);
+  a26=(a26+a40);
+  a40=(a26*a06);
+  a16=(a16+a40);
+  a40=(a34*a32);
+  a41=(a27-a40);
+  a42=(a37*a39);
+  a41=(a41-a42);
+  a41=(a41-a29);
+  a41=(a03*a41);
+  a41=(a41*a17);
+  a16=(a16+a41);
+  a41=(a06*a16);
+  a43=arg[0]? arg[0][5] : 0;
+  a44=(a41*a43);
+  a45=casadi_fabs(a17);
+  a45=(a45/a18);
+  a46=arg[4]? arg[4][5] : 0;
+  a45=(a45+a46);
+  a47=arg[4]? arg[4][14] : 0;
+  a45=(a45*a47);
+  a40=(a03+a40);
+  a40=(a40+a42);
+  a40=(a40+a29);
+  a40=(a40-a27);
+  a27=casadi_sign(a40);
+  a27=(a45*a27);
+  a44=(a44-a27);
+  a27=arg[0]? arg[0][6] : 0;
+  a29=(a26*a27);
+  a44=(a44+a29);
+  a29=(a13*a44);
+  a42=-5.0000000000000000e-01;
+  a42=(a42*a09);
+  a48=(a06-a07);
+  a49=(a42*a48);
+  a49=(a49/a07);
+  a50=(a16*a43);
+  a33=(a33+a30);
+  a30=casadi_sign(a33);
+  a45=(a45*a30);
+  a50=(a50-a45);
+  a49=(a49*a50);
+  a29=(a29+a49);
+  a10=(a10*a29);
+  a48=(a48/a09);
+  a49=(a42/a07);
+  a44=(a49*a44);
+  a08=(a12*a08);
+  a08=(a08/a07);
+  a08=(a08*a50);
+  a44=(a44+a08);
+  a48=(a48*a44);
+  a10=(a10+a48);
+  a24=(a24*a17);
+  a24=(a24*a05);
+  a24=(a24*a03);
+  a10=(a10-a24);
+  a24=arg[2]? arg[2][0] : 0;
+  a10=(a10-a24);
+  a48=(a05*a10);
+  a08=(a06*a05);
+  a50=(a29/a09);
+  a45=(a44/a09);
+  a50=(a50+a45);
+  a45=(a22*a05);
+  a45=(a45*a03);
+  a50=(a50-a45);
+  a45=arg[2]? arg[2][1] : 0;
+  a50=(a50-a45);
+  a30=(a08*a50);
+  a48=(a48-a30);
+  a30=arg[3]? arg[3][1] : 0;
+  a51=(a05*a23);
+  a51=(a30+a51);
+  a52=(a51*a05);
+  a53=casadi_sq(a08);
+  a52=(a52-a53);
+  a48=(a48/a52);
+  a53=(a04*a48);
+  a53=(a03+a53);
+  a54=(2.*a53);
+  a55=(a03+a54);
+  a56=(a04*a22);
+  a56=(a06+a56);
+  a57=(a56+a07);
+  a58=(a57/a09);
+  a50=(a51*a50);
+  a10=(a08*a10);
+  a50=(a50-a10);
+  a50=(a50/a52);
+  a52=(a04*a50);
+  a52=(a14+a52);
+  a10=(a15*a56);
+  a59=(a04*a14);
+  a59=(a17+a59);
+  a10=(a10*a59);
+  a10=(a10*a18);
+  a60=cos(a04);
+  a61=(a20*a60);
+  a62=sin(a04);
+  a63=(a19*a62);
+  a61=(a61+a63);
+  a10=(a10*a61);
+  a10=(a10-a21);
+  a10=(a52*a10);
+  a63=(a53*a59);
+  a64=casadi_sq(a56);
+  a65=(a15*a64);
+  a65=(a65*a18);
+  a65=(a65*a61);
+  a66=casadi_sq(a59);
+  a66=(a64+a66);
+  a67=(a66*a61);
+  a68=(a04*a03);
+  a68=(a00+a68);
+  a68=(a68*a28);
+  a69=(a67-a68);
+  a70=(a69*a18);
+  a65=(a65-a70);
+  a65=(a63*a65);
+  a10=(a10+a65);
+  a65=(a53*a56);
+  a70=(a65*a28);
+  a70=(a70*a18);
+  a10=(a10+a70);
+  a70=(a56*a66);
+  a70=(a70*a18);
+  a71=(a19*a60);
+  a72=(a20*a62);
+  a71=(a71-a72);
+  a70=(a70*a71);
+  a10=(a10-a70);
+  a66=(a66*a71);
+  a70=(a53*a28);
+  a66=(a66-a70);
+  a70=(a53+a68);
+  a70=(a70-a67);
+  a72=(a70*a32);
+  a66=(a66-a72);
+  a72=(a59*a21);
+  a72=(a52+a72);
+  a73=(a04*a31);
+  a73=(a34+a73);
+  a74=(a73*a35);
+  a74=(a72-a74);
+  a75=(a04*a36);
+  a75=(a37+a75);
+  a76=(a75*a38);
+  a74=(a74-a76);
+  a69=(a56*a69);
+  a69=(a69*a18);
+  a74=(a74+a69);
+  a76=(a74*a39);
+  a66=(a66-a76);
+  a76=(2.*a52);
+  a77=(a76*a59);
+  a77=(a77*a61);
+  a66=(a66+a77);
+  a54=(a54*a56);
+  a54=(a54*a59);
+  a54=(a54*a61);
+  a66=(a66+a54);
+  a54=(a66*a56);
+  a10=(a10+a54);
+  a73=(a73*a32);
+  a54=(a67-a73);
+  a75=(a75*a39);
+  a54=(a54-a75);
+  a54=(a54-a68);
+  a54=(a53*a54);
+  a54=(a54*a59);
+  a10=(a10+a54);
+  a54=(a56*a10);
+  a41=(a41*a40);
+  a16=(a16*a33);
+  a41=(a41+a16);
+  a16=arg[4]? arg[4][15] : 0;
+  a41=(a41*a16);
+  a77=arg[4]? arg[4][10] : 0;
+  a41=(a41/a77);
+  a78=(a04*a41);
+  a78=(a43-a78);
+  a79=(a54*a78);
+  a80=casadi_fabs(a59);
+  a80=(a80/a18);
+  a80=(a80+a46);
+  a80=(a80*a47);
+  a73=(a53+a73);
+  a73=(a73+a75);
+  a73=(a73+a68);
+  a73=(a73-a67);
+  a67=casadi_sign(a73);
+  a67=(a80*a67);
+  a79=(a79-a67);
+  a26=(a26*a40);
+  a26=(a26*a16);
+  a67=arg[4]? arg[4][11] : 0;
+  a26=(a26/a67);
+  a68=(a04*a26);
+  a68=(a27-a68);
+  a68=(a66*a68);
+  a79=(a79+a68);
+  a68=(a13*a79);
+  a75=(a56-a07);
+  a81=(a42*a75);
+  a81=(a81/a07);
+  a78=(a10*a78);
+  a72=(a72+a69);
+  a69=casadi_sign(a72);
+  a80=(a80*a69);
+  a78=(a78-a80);
+  a81=(a81*a78);
+  a68=(a68+a81);
+  a58=(a58*a68);
+  a75=(a75/a09);
+  a79=(a49*a79);
+  a57=(a12*a57);
+  a57=(a57/a07);
+  a57=(a57*a78);
+  a79=(a79+a57);
+  a75=(a75*a79);
+  a58=(a58+a75);
+  a65=(a65*a59);
+  a65=(a65*a05);
+  a65=(a65*a53);
+  a58=(a58-a65);
+  a58=(a58-a24);
+  a65=(a05*a58);
+  a56=(a56*a05);
+  a68=(a68/a09);
+  a79=(a79/a09);
+  a68=(a68+a79);
+  a79=(a63*a05);
+  a79=(a79*a53);
+  a68=(a68-a79);
+  a68=(a68-a45);
+  a79=(a56*a68);
+  a65=(a65-a79);
+  a64=(a05*a64);
+  a64=(a30+a64);
+  a79=(a64*a05);
+  a59=casadi_sq(a56);
+  a79=(a79-a59);
+  a65=(a65/a79);
+  a59=(a04*a65);
+  a59=(a03+a59);
+  a75=(2.*a59);
+  a55=(a55+a75);
+  a57=(a04*a63);
+  a57=(a06+a57);
+  a78=(a57+a07);
+  a81=(a78/a09);
+  a64=(a64*a68);
+  a56=(a56*a58);
+  a64=(a64-a56);
+  a64=(a64/a79);
+  a79=(a04*a64);
+  a79=(a14+a79);
+  a56=(a15*a57);
+  a52=(a04*a52);
+  a52=(a17+a52);
+  a56=(a56*a52);
+  a56=(a56*a18);
+  a56=(a56*a61);
+  a56=(a56-a21);
+  a56=(a79*a56);
+  a58=(a59*a52);
+  a68=casadi_sq(a57);
+  a80=(a15*a68);
+  a80=(a80*a18);
+  a80=(a80*a61);
+  a69=casadi_sq(a52);
+  a69=(a68+a69);
+  a82=(a69*a61);
+  a53=(a04*a53);
+  a53=(a00+a53);
+  a53=(a53*a28);
+  a83=(a82-a53);
+  a84=(a83*a18);
+  a80=(a80-a84);
+  a80=(a58*a80);
+  a56=(a56+a80);
+  a80=(a59*a57);
+  a84=(a80*a28);
+  a84=(a84*a18);
+  a56=(a56+a84);
+  a84=(a57*a69);
+  a84=(a84*a18);
+  a84=(a84*a71);
+  a56=(a56-a84);
+  a69=(a69*a71);
+  a71=(a59*a28);
+  a69=(a69-a71);
+  a71=(a59+a53);
+  a71=(a71-a82);
+  a84=(a71*a32);
+  a69=(a69-a84);
+  a84=(a52*a21);
+  a84=(a79+a84);
+  a85=(a04*a70);
+  a85=(a34+a85);
+  a86=(a85*a35);
+  a86=(a84-a86);
+  a87=(a04*a74);
+  a87=(a37+a87);
+  a88=(a87*a38);
+  a86=(a86-a88);
+  a83=(a57*a83);
+  a83=(a83*a18);
+  a86=(a86+a83);
+  a88=(a86*a39);
+  a69=(a69-a88);
+  a88=(2.*a79);
+  a89=(a88*a52);
+  a89=(a89*a61);
+  a69=(a69+a89);
+  a75=(a75*a57);
+  a75=(a75*a52);
+  a75=(a75*a61);
+  a69=(a69+a75);
+  a75=(a69*a57);
+  a56=(a56+a75);
+  a85=(a85*a32);
+  a75=(a82-a85);
+  a87=(a87*a39);
+  a75=(a75-a87);
+  a75=(a75-a53);
+  a75=(a59*a75);
+  a75=(a75*a52);
+  a56=(a56+a75);
+  a75=(a57*a56);
+  a54=(a54*a73);
+  a10=(a10*a72);
+  a54=(a54+a10);
+  a54=(a54*a16);
+  a54=(a54/a77);
+  a10=(a04*a54);
+  a10=(a43-a10);
+  a72=(a75*a10);
+  a61=casadi_fabs(a52);
+  a61=(a61/a18);
+  a61=(a61+a46);
+  a61=(a61*a47);
+  a85=(a59+a85);
+  a85=(a85+a87);
+  a85=(a85+a53);
+  a85=(a85-a82);
+  a82=casadi_sign(a85);
+  a82=(a61*a82);
+  a72=(a72-a82);
+  a66=(a66*a73);
+  a66=(a66*a16);
+  a66=(a66/a67);
+  a04=(a04*a66);
+  a04=(a27-a04);
+  a04=(a69*a04);
+  a72=(a72+a04);
+  a04=(a13*a72);
+  a73=(a57-a07);
+  a82=(a42*a73);
+  a82=(a82/a07);
+  a10=(a56*a10);
+  a84=(a84+a83);
+  a83=casadi_sign(a84);
+  a61=(a61*a83);
+  a10=(a10-a61);
+  a82=(a82*a10);
+  a04=(a04+a82);
+  a81=(a81*a04);
+  a73=(a73/a09);
+  a72=(a49*a72);
+  a78=(a12*a78);
+  a78=(a78/a07);
+  a78=(a78*a10);
+  a72=(a72+a78);
+  a73=(a73*a72);
+  a81=(a81+a73);
+  a80=(a80*a52);
+  a80=(a80*a05);
+  a80=(a80*a59);
+  a81=(a81-a80);
+  a81=(a81-a24);
+  a80=(a05*a81);
+  a57=(a57*a05);
+  a04=(a04/a09);
+  a72=(a72/a09);
+  a04=(a04+a72);
+  a72=(a58*a05);
+  a72=(a72*a59);
+  a04=(a04-a72);
+  a04=(a04-a45);
+  a72=(a57*a04);
+  a80=(a80-a72);
+  a68=(a05*a68);
+  a68=(a30+a68);
+  a72=(a68*a05);
+  a52=casadi_sq(a57);
+  a72=(a72-a52);
+  a80=(a80/a72);
+  a52=(a01*a80);
+  a52=(a03+a52);
+  a55=(a55+a52);
+  a55=(a02*a55);
+  a55=(a00+a55);
+  if (res[0]!=0) res[0][0]=a55;
+  a63=(2.*a63);
+  a22=(a22+a63);
+  a63=(2.*a58);
+  a22=(a22+a63);
+  a79=(a01*a79);
+  a79=(a17+a79);
+  a63=(a52*a79);
+  a22=(a22+a63);
+  a22=(a02*a22);
+  a22=(a06+a22);
+  if (res[0]!=0) res[0][1]=a22;
+  a76=(a14+a76);
+  a76=(a76+a88);
+  a68=(a68*a04);
+  a57=(a57*a81);
+  a68=(a68-a57);
+  a68=(a68/a72);
+  a72=(a01*a68);
+  a72=(a14+a72);
+  a76=(a76+a72);
+  a76=(a02*a76);
+  a76=(a17+a76);
+  if (res[0]!=0) res[0][2]=a76;
+  a65=(2.*a65);
+  a48=(a48+a65);
+  a80=(2.*a80);
+  a48=(a48+a80);
+  a58=(a01*a58);
+  a58=(a06+a58);
+  a80=(a58+a07);
+  a65=(a80/a09);
+  a76=(a15*a58);
+  a76=(a76*a79);
+  a76=(a76*a18);
+  a57=casadi_sq(a60);
+  a81=casadi_sq(a62);
+  a57=(a57-a81);
+  a81=(a20*a57);
+  a62=(2.*a62);
+  a62=(a62*a60);
+  a60=(a19*a62);
+  a81=(a81+a60);
+  a76=(a76*a81);
+  a76=(a76-a21);
+  a76=(a72*a76);
+  a60=casadi_sq(a58);
+  a15=(a15*a60);
+  a15=(a15*a18);
+  a15=(a15*a81);
+  a04=casadi_sq(a79);
+  a04=(a60+a04);
+  a88=(a04*a81);
+  a59=(a01*a59);
+  a59=(a00+a59);
+  a59=(a59*a28);
+  a22=(a88-a59);
+  a55=(a22*a18);
+  a15=(a15-a55);
+  a15=(a63*a15);
+  a76=(a76+a15);
+  a15=(a52*a58);
+  a55=(a15*a28);
+  a55=(a55*a18);
+  a76=(a76+a55);
+  a55=(a58*a04);
+  a55=(a55*a18);
+  a19=(a19*a57);
+  a20=(a20*a62);
+  a19=(a19-a20);
+  a55=(a55*a19);
+  a76=(a76-a55);
+  a04=(a04*a19);
+  a28=(a52*a28);
+  a04=(a04-a28);
+  a28=(a52+a59);
+  a28=(a28-a88);
+  a19=(a28*a32);
+  a04=(a04-a19);
+  a21=(a79*a21);
+  a21=(a72+a21);
+  a19=(a01*a71);
+  a19=(a34+a19);
+  a35=(a19*a35);
+  a35=(a21-a35);
+  a55=(a01*a86);
+  a55=(a37+a55);
+  a38=(a55*a38);
+  a35=(a35-a38);
+  a22=(a58*a22);
+  a22=(a22*a18);
+  a35=(a35+a22);
+  a38=(a35*a39);
+  a04=(a04-a38);
+  a72=(2.*a72);
+  a72=(a72*a79);
+  a72=(a72*a81);
+  a04=(a04+a72);
+  a72=(2.*a52);
+  a72=(a72*a58);
+  a72=(a72*a79);
+  a72=(a72*a81);
+  a04=(a04+a72);
+  a72=(a04*a58);
+  a76=(a76+a72);
+  a19=(a19*a32);
+  a32=(a88-a19);
+  a55=(a55*a39);
+  a32=(a32-a55);
+  a32=(a32-a59);
+  a32=(a52*a32);
+  a32=(a32*a79);
+  a76=(a76+a32);
+  a32=(a58*a76);
+  a75=(a75*a85);
+  a56=(a56*a84);
+  a75=(a75+a56);
+  a75=(a75*a16);
+  a75=(a75/a77);
+  a56=(a01*a75);
+  a56=(a43-a56);
+  a84=(a32*a56);
+  a39=casadi_fabs(a79);
+  a39=(a39/a18);
+  a39=(a39+a46);
+  a39=(a39*a47);
+  a19=(a52+a19);
+  a19=(a19+a55);
+  a19=(a19+a59);
+  a19=(a19-a88);
+  a88=casadi_sign(a19);
+  a88=(a39*a88);
+  a84=(a84-a88);
+  a69=(a69*a85);
+  a69=(a69*a16);
+  a69=(a69/a67);
+  a01=(a01*a69);
+  a01=(a27-a01);
+  a01=(a04*a01);
+  a84=(a84+a01);
+  a13=(a13*a84);
+  a01=(a58-a07);
+  a42=(a42*a01);
+  a42=(a42/a07);
+  a56=(a76*a56);
+  a21=(a21+a22);
+  a22=casadi_sign(a21);
+  a39=(a39*a22);
+  a56=(a56-a39);
+  a42=(a42*a56);
+  a13=(a13+a42);
+  a65=(a65*a13);
+  a01=(a01/a09);
+  a49=(a49*a84);
+  a12=(a12*a80);
+  a12=(a12/a07);
+  a12=(a12*a56);
+  a49=(a49+a12);
+  a01=(a01*a49);
+  a65=(a65+a01);
+  a15=(a15*a79);
+  a15=(a15*a05);
+  a15=(a15*a52);
+  a65=(a65-a15);
+  a65=(a65-a24);
+  a24=(a05*a65);
+  a58=(a58*a05);
+  a13=(a13/a09);
+  a49=(a49/a09);
+  a13=(a13+a49);
+  a63=(a63*a05);
+  a63=(a63*a52);
+  a13=(a13-a63);
+  a13=(a13-a45);
+  a45=(a58*a13);
+  a24=(a24-a45);
+  a60=(a05*a60);
+  a60=(a30+a60);
+  a45=(a60*a05);
+  a63=casadi_sq(a58);
+  a45=(a45-a63);
+  a24=(a24/a45);
+  a48=(a48+a24);
+  a48=(a02*a48);
+  a48=(a03+a48);
+  if (res[0]!=0) res[0][3]=a48;
+  a64=(2.*a64);
+  a50=(a50+a64);
+  a68=(2.*a68);
+  a50=(a50+a68);
+  a60=(a60*a13);
+  a58=(a58*a65);
+  a60=(a60-a58);
+  a60=(a60/a45);
+  a50=(a50+a60);
+  a50=(a02*a50);
+  a50=(a14+a50);
+  if (res[0]!=0) res[0][4]=a50;
+  a54=(-a54);
+  a54=(2.*a54);
+  a54=(a54-a41);
+  a75=(-a75);
+  a75=(2.*a75);
+  a54=(a54+a75);
+  a32=(a32*a19);
+  a76=(a76*a21);
+  a32=(a32+a76);
+  a32=(a32*a16);
+  a32=(a32/a77);
+  a54=(a54-a32);
+  a54=(a02*a54);
+  a54=(a43+a54);
+  if (res[0]!=0) res[0][5]=a54;
+  a66=(-a66);
+  a66=(2.*a66);
+  a66=(a66-a26);
+  a69=(-a69);
+  a69=(2.*a69);
+  a66=(a66+a69);
+  a04=(a04*a19);
+  a04=(a04*a16);
+  a04=(a04/a67);
+  a66=(a66-a04);
+  a66=(a02*a66);
+  a66=(a27+a66);
+  if (res[0]!=0) res[0][6]=a66;
+  a70=(2.*a70);
+  a31=(a31+a70);
+  a71=(2.*a71);
+  a31=(a31+a71);
+  a31=(a31+a28);
+  a31=(a02*a31);
+  a31=(a34+a31);
+  if (res[0]!=0) res[0][7]=a31;
+  a74=(2.*a74);
+  a36=(a36+a74);
+  a86=(2.*a86);
+  a36=(a36+a86);
+  a36=(a36+a35);
+  a02=(a02*a36);
+  a02=(a37+a02);
+  if (res[0]!=0) res[0][8]=a02;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a06;
+  if (res[1]!=0) res[1][2]=a17;
+  if (res[1]!=0) res[1][3]=a03;
+  if (res[1]!=0) res[1][4]=a14;
+  if (res[1]!=0) res[1][5]=a29;
+  if (res[1]!=0) res[1][6]=a44;
+  a44=(a11*a40);
+  a51=(a51*a40);
+  a29=(a08*a33);
+  a51=(a51+a29);
+  a44=(a44*a51);
+  a51=(a11*a33);
+  a08=(a08*a40);
+  a33=(a05*a33);
+  a08=(a08+a33);
+  a51=(a51*a08);
+  a44=(a44+a51);
+  a05=(a43-a05);
+  a05=casadi_sq(a05);
+  a05=(a11*a05);
+  a05=(a05*a77);
+  a44=(a44+a05);
+  a30=(a27-a30);
+  a30=casadi_sq(a30);
+  a30=(a11*a30);
+  a30=(a30*a67);
+  a44=(a44+a30);
+  a23=(a23*a18);
+  a25=(a25+a23);
+  a11=(a11*a25);
+  a11=(a11/a18);
+  a44=(a44+a11);
+  if (res[1]!=0) res[1][7]=a44;
+  a44=sin(a00);
+  a11=(a06*a44);
+  a18=cos(a00);
+  a25=(a17*a18);
+  a11=(a11+a25);
+  a25=arg[4]? arg[4][18] : 0;
+  a23=cos(a25);
+  a30=(a11*a23);
+  a17=(a17*a44);
+  a06=(a06*a18);
+  a17=(a17-a06);
+  a06=sin(a25);
+  a67=(a17*a06);
+  a30=(a30-a67);
+  a67=arg[4]? arg[4][16] : 0;
+  a30=(a30+a67);
+  if (res[2]!=0) res[2][0]=a30;
+  a06=(a11*a06);
+  a23=(a17*a23);
+  a06=(a06+a23);
+  a23=arg[4]? arg[4][17] : 0;
+  a06=(a06+a23);
+  if (res[2]!=0) res[2][1]=a06;
+  a00=(a00+a25);
+  if (res[2]!=0) res[2][2]=a00;
+  a11=(a11*a44);
+  a17=(a17*a18);
+  a11=(a11-a17);
+  a11=(a11*a03);
+  a11=(a11+a14);
+  if (res[2]!=0) res[2][3]=a11;
+  if (res[2]!=0) res[2][4]=a03;
+  if (res[2]!=0) res[2][5]=a43;
+  if (res[2]!=0) res[2][6]=a27;
+  if (res[2]!=0) res[2][7]=a34;
+  if (res[2]!=0) res[2][8]=a37;
+  return 0;
+}
+
+/* unicycle_sim_step_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+90, w01, *w02=w+99, *w03=w+101, w05, *w06=w+103, *w07=w+112, *w08=w+120, *w09=w+129, *w10=w+137, *w11=w+146;
+  casadi_real *w12=w+154, *w13=w+163, *w14=w+171, *w15=w+180, *w16=w+188, *w17=w+197, *w18=w+205, *w19=w+214, *w20=w+222, *w21=w+231, *w22=w+239, *w23=w+248;
+  casadi_real *w24=w+256, *w25=w+265, *w26=w+273;
+  const casadi_real **arg1=arg+6, *wr00, *wr04;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  w01 = arg[1] ? arg[1][0] : 0;
+  /* #2: @2 = input[2][0] */
+  casadi_copy(arg[2], 2, w02);
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  w05 = arg[5] ? arg[5][0] : 0;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 9, res[0]);
+  /* #8: @1 = input[1][1] */
+  w01 = arg[1] ? arg[1][1] : 0;
+  /* #9: @2 = input[2][1] */
+  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
+  /* #10: @3 = input[3][1] */
+  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
+  /* #11: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  /* #12: @5 = input[5][1] */
+  w05 = arg[5] ? arg[5][1] : 0;
+  /* #13: {@0, @9, @10} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #14: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+9);
+  /* #15: @1 = input[1][2] */
+  w01 = arg[1] ? arg[1][2] : 0;
+  /* #16: @2 = input[2][2] */
+  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
+  /* #17: @3 = input[3][2] */
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
+  /* #18: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  /* #19: @5 = input[5][2] */
+  w05 = arg[5] ? arg[5][2] : 0;
+  /* #20: {@6, @11, @12} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #21: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+18);
+  /* #22: @1 = input[1][3] */
+  w01 = arg[1] ? arg[1][3] : 0;
+  /* #23: @2 = input[2][3] */
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
+  /* #24: @3 = input[3][3] */
+  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
+  /* #25: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  /* #26: @5 = input[5][3] */
+  w05 = arg[5] ? arg[5][3] : 0;
+  /* #27: {@0, @13, @14} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #28: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+27);
+  /* #29: @1 = input[1][4] */
+  w01 = arg[1] ? arg[1][4] : 0;
+  /* #30: @2 = input[2][4] */
+  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
+  /* #31: @3 = input[3][4] */
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
+  /* #32: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  /* #33: @5 = input[5][4] */
+  w05 = arg[5] ? arg[5][4] : 0;
+  /* #34: {@6, @15, @16} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+36);
+  /* #36: @1 = input[1][5] */
+  w01 = arg[1] ? arg[1][5] : 0;
+  /* #37: @2 = input[2][5] */
+  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
+  /* #38: @3 = input[3][5] */
+  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
+  /* #39: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  /* #40: @5 = input[5][5] */
+  w05 = arg[5] ? arg[5][5] : 0;
+  /* #41: {@0, @17, @18} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #42: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+45);
+  /* #43: @1 = input[1][6] */
+  w01 = arg[1] ? arg[1][6] : 0;
+  /* #44: @2 = input[2][6] */
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
+  /* #45: @3 = input[3][6] */
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
+  /* #46: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  /* #47: @5 = input[5][6] */
+  w05 = arg[5] ? arg[5][6] : 0;
+  /* #48: {@6, @19, @20} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #49: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+54);
+  /* #50: @1 = input[1][7] */
+  w01 = arg[1] ? arg[1][7] : 0;
+  /* #51: @2 = input[2][7] */
+  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
+  /* #52: @3 = input[3][7] */
+  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
+  /* #53: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  /* #54: @5 = input[5][7] */
+  w05 = arg[5] ? arg[5][7] : 0;
+  /* #55: {@0, @21, @22} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+63);
+  /* #57: @1 = input[1][8] */
+  w01 = arg[1] ? arg[1][8] : 0;
+  /* #58: @2 = input[2][8] */
+  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
+  /* #59: @3 = input[3][8] */
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
+  /* #60: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  /* #61: @5 = input[5][8] */
+  w05 = arg[5] ? arg[5][8] : 0;
+  /* #62: {@6, @23, @24} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 9, res[0]+72);
+  /* #64: @1 = input[1][9] */
+  w01 = arg[1] ? arg[1][9] : 0;
+  /* #65: @2 = input[2][9] */
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
+  /* #66: @3 = input[3][9] */
+  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
+  /* #67: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  /* #68: @5 = input[5][9] */
+  w05 = arg[5] ? arg[5][9] : 0;
+  /* #69: {@0, @25, @26} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
+  arg1[0]=w06;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=wr04;
+  arg1[5]=(&w05);
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #70: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 9, res[0]+81);
+  /* #71: output[1][0] = @7 */
+  casadi_copy(w07, 8, res[1]);
+  /* #72: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 8, res[1]+8);
+  /* #73: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 8, res[1]+16);
+  /* #74: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 8, res[1]+24);
+  /* #75: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 8, res[1]+32);
+  /* #76: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 8, res[1]+40);
+  /* #77: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 8, res[1]+48);
+  /* #78: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 8, res[1]+56);
+  /* #79: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 8, res[1]+64);
+  /* #80: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 8, res[1]+72);
+  /* #81: output[2][0] = @8 */
+  casadi_copy(w08, 9, res[2]);
+  /* #82: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 9, res[2]+9);
+  /* #83: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 9, res[2]+18);
+  /* #84: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 9, res[2]+27);
+  /* #85: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 9, res[2]+36);
+  /* #86: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 9, res[2]+45);
+  /* #87: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 9, res[2]+54);
+  /* #88: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 9, res[2]+63);
+  /* #89: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 9, res[2]+72);
+  /* #90: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 9, res[2]+81);
+  return 0;
+}
+
+/* unicycle_sim_step_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+303, *w06=w+312, *w07=w+402, *w08=w+482, *w09=w+572, *w10=w+652, *w11=w+742, *w12=w+822, *w13=w+912, *w14=w+992, *w15=w+1082;
+  casadi_real *w16=w+1162, *w17=w+1252, *w18=w+1332, *w19=w+1422, *w20=w+1502, *w21=w+1592, *w22=w+1672, *w23=w+1762, *w24=w+1842, *w25=w+1932, *w26=w+2012;
+  const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 90, res[0]);
+  /* #8: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #9: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+10 : casadi_zeros;
+  /* #10: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
+  /* #11: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
+  /* #12: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  /* #13: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
+  /* #14: {@6, @9, @10} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+90);
+  /* #16: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #17: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
+  /* #18: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
+  /* #19: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
+  /* #20: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  /* #21: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
+  /* #22: {@6, @11, @12} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+180);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #25: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+30 : casadi_zeros;
+  /* #26: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  /* #27: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
+  /* #28: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  /* #29: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #30: {@6, @13, @14} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][3] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+270);
+  /* #32: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #33: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
+  /* #34: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
+  /* #35: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
+  /* #36: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  /* #37: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
+  /* #38: {@6, @15, @16} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #39: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+360);
+  /* #40: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #41: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+50 : casadi_zeros;
+  /* #42: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
+  /* #43: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
+  /* #44: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  /* #45: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
+  /* #46: {@6, @17, @18} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+450);
+  /* #48: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #49: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  /* #50: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
+  /* #51: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
+  /* #52: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  /* #53: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #54: {@6, @19, @20} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+540);
+  /* #56: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #57: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+70 : casadi_zeros;
+  /* #58: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
+  /* #59: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
+  /* #60: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  /* #61: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
+  /* #62: {@6, @21, @22} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+630);
+  /* #64: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #65: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
+  /* #66: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
+  /* #67: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
+  /* #68: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  /* #69: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
+  /* #70: {@6, @23, @24} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+720);
+  /* #72: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+81, 9, w00);
+  /* #73: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+90 : casadi_zeros;
+  /* #74: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #75: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #76: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  /* #77: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #78: {@6, @25, @26} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 90, res[0]+810);
+  /* #80: output[1][0] = @7 */
+  casadi_copy(w07, 80, res[1]);
+  /* #81: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 80, res[1]+80);
+  /* #82: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 80, res[1]+160);
+  /* #83: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 80, res[1]+240);
+  /* #84: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 80, res[1]+320);
+  /* #85: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 80, res[1]+400);
+  /* #86: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 80, res[1]+480);
+  /* #87: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 80, res[1]+560);
+  /* #88: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 80, res[1]+640);
+  /* #89: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 80, res[1]+720);
+  /* #90: output[2][0] = @8 */
+  casadi_copy(w08, 90, res[2]);
+  /* #91: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 90, res[2]+90);
+  /* #92: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 90, res[2]+180);
+  /* #93: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 90, res[2]+270);
+  /* #94: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 90, res[2]+360);
+  /* #95: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 90, res[2]+450);
+  /* #96: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 90, res[2]+540);
+  /* #97: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 90, res[2]+630);
+  /* #98: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 90, res[2]+720);
+  /* #99: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 90, res[2]+810);
+  return 0;
+}
+
+/* unicycle_sim_step_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+2352, *w06=w+2361, *w07=w+3261, *w08=w+4061, *w09=w+4961, *w10=w+5761, *w11=w+6661, *w12=w+7461, *w13=w+8361, *w14=w+9161, *w15=w+10061;
+  casadi_real *w16=w+10861, *w17=w+11761, *w18=w+12561, *w19=w+13461, *w20=w+14261, *w21=w+15161, *w22=w+15961, *w23=w+16861, *w24=w+17661, *w25=w+18561, *w26=w+19361;
+  const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: {@6, @7, @8} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w07;
+  res1[2]=w08;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #7: output[0][0] = @6 */
+  casadi_copy(w06, 900, res[0]);
+  /* #8: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #9: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
+  /* #10: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
+  /* #11: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
+  /* #12: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  /* #13: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
+  /* #14: {@6, @9, @10} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w09;
+  res1[2]=w10;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+900);
+  /* #16: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #17: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
+  /* #18: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
+  /* #19: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
+  /* #20: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  /* #21: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
+  /* #22: {@6, @11, @12} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w11;
+  res1[2]=w12;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][2] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+1800);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #25: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+300 : casadi_zeros;
+  /* #26: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
+  /* #27: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
+  /* #28: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  /* #29: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #30: {@6, @13, @14} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w13;
+  res1[2]=w14;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][3] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+2700);
+  /* #32: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #33: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
+  /* #34: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
+  /* #35: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
+  /* #36: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  /* #37: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
+  /* #38: {@6, @15, @16} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #39: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+3600);
+  /* #40: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #41: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+500 : casadi_zeros;
+  /* #42: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
+  /* #43: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
+  /* #44: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  /* #45: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
+  /* #46: {@6, @17, @18} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+4500);
+  /* #48: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #49: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
+  /* #50: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
+  /* #51: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
+  /* #52: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  /* #53: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #54: {@6, @19, @20} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][6] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+5400);
+  /* #56: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #57: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+700 : casadi_zeros;
+  /* #58: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
+  /* #59: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
+  /* #60: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  /* #61: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
+  /* #62: {@6, @21, @22} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+6300);
+  /* #64: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #65: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
+  /* #66: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
+  /* #67: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
+  /* #68: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  /* #69: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
+  /* #70: {@6, @23, @24} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][8] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+7200);
+  /* #72: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+891, 9, w00);
+  /* #73: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+900 : casadi_zeros;
+  /* #74: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #75: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #76: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  /* #77: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #78: {@6, @25, @26} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  res1[0]=w06;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 900, res[0]+8100);
+  /* #80: output[1][0] = @7 */
+  casadi_copy(w07, 800, res[1]);
+  /* #81: output[1][1] = @9 */
+  if (res[1]) casadi_copy(w09, 800, res[1]+800);
+  /* #82: output[1][2] = @11 */
+  if (res[1]) casadi_copy(w11, 800, res[1]+1600);
+  /* #83: output[1][3] = @13 */
+  if (res[1]) casadi_copy(w13, 800, res[1]+2400);
+  /* #84: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 800, res[1]+3200);
+  /* #85: output[1][5] = @17 */
+  if (res[1]) casadi_copy(w17, 800, res[1]+4000);
+  /* #86: output[1][6] = @19 */
+  if (res[1]) casadi_copy(w19, 800, res[1]+4800);
+  /* #87: output[1][7] = @21 */
+  if (res[1]) casadi_copy(w21, 800, res[1]+5600);
+  /* #88: output[1][8] = @23 */
+  if (res[1]) casadi_copy(w23, 800, res[1]+6400);
+  /* #89: output[1][9] = @25 */
+  if (res[1]) casadi_copy(w25, 800, res[1]+7200);
+  /* #90: output[2][0] = @8 */
+  casadi_copy(w08, 900, res[2]);
+  /* #91: output[2][1] = @10 */
+  if (res[2]) casadi_copy(w10, 900, res[2]+900);
+  /* #92: output[2][2] = @12 */
+  if (res[2]) casadi_copy(w12, 900, res[2]+1800);
+  /* #93: output[2][3] = @14 */
+  if (res[2]) casadi_copy(w14, 900, res[2]+2700);
+  /* #94: output[2][4] = @16 */
+  if (res[2]) casadi_copy(w16, 900, res[2]+3600);
+  /* #95: output[2][5] = @18 */
+  if (res[2]) casadi_copy(w18, 900, res[2]+4500);
+  /* #96: output[2][6] = @20 */
+  if (res[2]) casadi_copy(w20, 900, res[2]+5400);
+  /* #97: output[2][7] = @22 */
+  if (res[2]) casadi_copy(w22, 900, res[2]+6300);
+  /* #98: output[2][8] = @24 */
+  if (res[2]) casadi_copy(w24, 900, res[2]+7200);
+  /* #99: output[2][9] = @26 */
+  if (res[2]) casadi_copy(w26, 900, res[2]+8100);
+  return 0;
+}
+
+/* unicycle_sim_chunk_z:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+3, *rr, *w03=w+22761, *w04=w+22763, *w06=w+24763, w07, *w08=w+43763, *w09=w+44763, *w10=w+53763, *w11=w+61763;
+  const casadi_int *cii;
+  const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = repmat(@3, 1000) */
+  for (i=0;i<1000;++i) {
+    casadi_copy(w03, 2, w04+ i*2);
+  }
+  /* #5: @5 = input[4][0] */
+  wr05 = arg[4] ? arg[4] : casadi_zeros;
+  /* #6: @6 = repmat(@5, 1000) */
+  for (i=0;i<1000;++i) {
+    casadi_copy(wr05, 19, w06+ i*19);
+  }
+  /* #7: @7 = input[5][0] */
+  w07 = arg[5] ? arg[5][0] : 0;
+  /* #8: @8 = @7[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s0, rr=w08, cs=(&w07); cii!=casadi_s0+1000; ++cii) *rr++ = cs[*cii];
+  /* #9: {@9, @10, @11} = unicycle_sim_step_z_acc10_acc10_acc10(@0, @1, @2, @4, @6, @8) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=w04;
+  arg1[4]=w06;
+  arg1[5]=w08;
+  res1[0]=w09;
+  res1[1]=w10;
+  res1[2]=w11;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  /* #10: output[0][0] = @9 */
+  casadi_copy(w09, 9000, res[0]);
+  /* #11: output[1][0] = @10 */
+  casadi_copy(w10, 8000, res[1]);
+  /* #12: output[2][0] = @11 */
+  casadi_copy(w11, 9000, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_z_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_z_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_chunk_z_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_chunk_z_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_chunk_z_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_sim_chunk_z_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_chunk_z_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "t";
+    case 2: return "w";
+    case 3: return "theta";
+    case 4: return "p";
+    case 5: return "h";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_chunk_z_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "y";
+    case 2: return "xq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_chunk_z_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    case 3: return casadi_s4;
+    case 4: return casadi_s5;
+    case 5: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_chunk_z_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    case 1: return casadi_s8;
+    case 2: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 70763;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 70763*sizeof(casadi_real);
+  return 0;
+}
+
 CASADI_SYMBOL_EXPORT int unicycle_sim_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f4(arg, res, iw, w, mem);
 }
@@ -3301,6 +6578,176 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_work(casadi_int *sz_arg, casa
 CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f14(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_z_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_sampled_z_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_sampled_z_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_sampled_z_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_step_sampled_z_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_step_sampled_z_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_sim_step_sampled_z_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_step_sampled_z_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "t";
+    case 2: return "w";
+    case 3: return "theta";
+    case 4: return "p";
+    case 5: return "h";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_step_sampled_z_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "y";
+    case 2: return "xq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_step_sampled_z_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s6;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
+    case 4: return casadi_s5;
+    case 5: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_step_sampled_z_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s9;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_z_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_sampled_z_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_z_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_z_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_z_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_sim_step_z_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_step_z_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_sim_step_z_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_sim_step_z_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_step_z_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "t";
+    case 2: return "w";
+    case 3: return "theta";
+    case 4: return "p";
+    case 5: return "h";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_sim_step_z_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "y";
+    case 2: return "xq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_step_z_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s6;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
+    case 4: return casadi_s5;
+    case 5: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_sim_step_z_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s9;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_z_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_sim_step_z_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -21,7 +21,9 @@ from codegen.errors import GenerationError
 #: the backend's folder under ``templates/``
 TEMPLATES = "python"
 #: the closed-loop functions, about half of the C: compiled as a second translation unit
-SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled")
+SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled",
+                        "sim_chunk_z", "sim_chunk_sampled_z", "sim_step_z",
+                        "sim_step_sampled_z")
 #: the runtime module, copied into every package as ``_runtime.py``
 RUNTIME = Path(__file__).with_name("runtime.py")
 #: the controller loop, copied into every package as ``_controller.py``

@@ -59,6 +59,9 @@ class ControlLaw:
     Phi_z: sp.Matrix | None = None
     Y0_z: sp.Matrix | None = None
     Bplus_z: sp.Matrix | None = None
+    #: the plant (21) in (Z, u) for the closed loop in chained coordinates: M3, C3, G3, B3
+    #: and q = T1⁻¹(Ψ⁻¹ Z), each verified against the q-form (None: T1 not inverted)
+    plant_z: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = None
 
 
 def control_law(d: Derivation) -> ControlLaw:
@@ -120,13 +123,13 @@ def control_law(d: Derivation) -> ControlLaw:
                 w = w / rho_by_chain[j][k - 1]
             V2 += sp.Rational(1, 2) * w * zs[idx] ** 2
     assert n == len(zs)
-    Phi_z, Y0_z, Bplus_z = _chained_versions(d, sk, Bplus)
+    Phi_z, Y0_z, Bplus_z, plant_z = _chained_versions(d, sk, Bplus)
     return ControlLaw(derivation=d, zform=sk, gains=g, t=t, zs=zs, us=us, e_w=e_w, theta_hat=th,
                       heat=heat, ud=ud, ud_dot=ud_dot, e_u=e_u, u_r=u_r,
                       ur_dot=ur_dot, s=s, sliding=sliding, Bplus=Bplus,
                       phis=phis, theta_hat_dot=theta_hat_dot, V2=simp(V2),
                       switching=ct.switching, adaptation=ct.adaptation, Phi_z=Phi_z,
-                      Y0_z=Y0_z, Bplus_z=Bplus_z)
+                      Y0_z=Y0_z, Bplus_z=Bplus_z, plant_z=plant_z)
 
 
 #: above this many coordinates the closed-form inverse of T1 is not attempted
@@ -142,23 +145,25 @@ def _chained_versions(d: Derivation, zf: ZForm, Bplus: sp.Matrix):
     from codegen.model.chained_coords import in_chained_coordinates, invert_T1
     from codegen.symbolic import zero_test
 
+    none = (None, None, None, None)
     if len(d.q) > MAX_N_CHAINED_COORDS:
-        return None, None, None
+        return none
     sub = invert_T1(d, zf.Z, zf.zs)
     if sub is None:
-        return None, None, None
+        return none
     out = []
     back = {z: zf.Z[i] for i, z in enumerate(zf.zs)}
     u_q = d.chained_form.T2inv * sp.Matrix(d.v)
     back.update({u: u_q[i] for i, u in enumerate(d.u)})
-    for A in (d.Phi, d.Y0, Bplus):
+    for A in (d.Phi, d.Y0, Bplus, d.M3, d.C3, d.G3, d.B3):
         Az = in_chained_coordinates(d, A, sub)
         if Az is None or Az.has(*d.q) or Az.has(*d.v):
-            return None, None, None
+            return none if len(out) < 3 else (*out[:3], None)
         if not zero_test(Az.subs(back) - A, domain=d.domain).ok:
-            return None, None, None
+            return none if len(out) < 3 else (*out[:3], None)
         out.append(Az)
-    return tuple(out)
+    q_of_Z = sp.Matrix([sub[q] for q in d.q])
+    return (*out[:3], (*out[3:], q_of_Z))
 
 
 def _bounds(d: Derivation) -> tuple[list[float], list[float]]:

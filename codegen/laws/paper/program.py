@@ -11,7 +11,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from codegen.laws.design import ControllerState, LawDesign, Let, Parameter
+from codegen.laws.design import ChainedLoop, ControllerState, LawDesign, Let, Parameter
 from codegen.laws.goal import goal_frame
 from codegen.laws.paper.law import ControlLaw, control_law
 from codegen.model.derive import Derivation
@@ -64,6 +64,13 @@ def design_from(law: ControlLaw) -> LawDesign:
     lets.append(let)
     monitor = _monitor(law, s)
     outs["V"] = monitor[-1].symbols
+    chained_loop = None
+    if law.plant_z is not None and chained:  # lets 0, 1 bind Z and u from q, v
+        M3z, C3z, G3z, B3z, q_of_Z = law.plant_z
+        m_let = Let(monitor[0].symbols, M3z.T.reshape(M3z.rows * M3z.cols, 1))
+        chained_loop = ChainedLoop(program=tuple(lets[2:]), monitor=(m_let, *monitor[1:]),
+                                   Zdot=law.zform.Zfield, M3=M3z, C3=C3z, G3=G3z, B3=B3z,
+                                   q_of_Z=q_of_Z, T2=d.T2)
     states = (
         ControllerState("theta_hat", law.theta_hat,
                         tuple(base_value(b, d.spec, "estimate") for b in d.base),
@@ -83,7 +90,7 @@ def design_from(law: ControlLaw) -> LawDesign:
     return LawDesign(kind="paper", derivation=d, t=law.t, parameters=params, states=states,
                      program=tuple(lets), monitor=monitor, outputs=outs, goal=goal,
                      tau_limit=tuple(par.symbol for par in limits),
-                     smooth_at_target=law.gains.homogeneous is None,
+                     smooth_at_target=law.gains.homogeneous is None, chained=chained_loop,
                      checks=checks, switching=law.switching, reported=("s", "u_d"),
                      runtime=Path(__file__).with_name("runtime.py"),
                      smoothing=_smoothed if law.switching == "sign" else None, detail=law)
