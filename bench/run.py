@@ -54,6 +54,7 @@ TARGETS = {
     "speedup_vs_numpy": ("speed-up of generated vs numpy RK4 loop", 1000.0, "x", "min"),
     "controller_step_us": ("Controller.step", 1.0, "us/call", "max"),
     "plant_rhs_ratio": ("Plant.rhs / hand buffer wrapper (same run)", 1.5, "x", "max"),
+    "lean_loop_ratio": ("sim_chunk_z / hand CasADi loop (same run)", 0.5, "x", "max"),
     "generate_unicycle_s": ("unicycle spec -> compiled package", 3.0, "s", "max"),
     "generate_two_trailers_s": ("two-trailer (n = 5) spec -> compiled package", 30.0, "s",
                                 "max"),
@@ -312,6 +313,101 @@ def run_chunks_buffer(chunk, x0, N: int, p) -> np.ndarray:
         ev()
         xin[:] = XS[-1]
     return xin.copy()
+
+
+def run_chunks_named(chunk, x0, N: int, inputs: dict) -> np.ndarray:
+    """N steps of any chunked loop through its buffer, its inputs by name (x and t are
+    filled here, w is zero), every output bound; the final state."""
+    K = chunk.size2_in(chunk.index_in("t"))
+    arrays = {"x": np.array(x0, dtype=float), "t": np.zeros(K),
+              "w": np.zeros(chunk.nnz_in(chunk.index_in("w"))), "h": np.array([DT])}
+    arrays.update({k: np.array(v, dtype=float) for k, v in inputs.items()})
+    outs = [np.empty(chunk.nnz_out(i)) for i in range(chunk.n_out())]
+    buf, ev = chunk.buffer()
+    for i, name in enumerate(chunk.name_in()):
+        buf.set_arg(i, memoryview(arrays[name]))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a))
+    XS = outs[0].reshape(K, -1)
+    steps = np.arange(K) * DT
+    for c in range(N // K):
+        arrays["t"][:] = steps + c * K * DT
+        ev()
+        arrays["x"][:] = XS[-1]
+    return arrays["x"].copy()
+
+
+def _op_counts(f) -> tuple[int, int]:
+    """(instructions, sin + cos calls) of one closed-loop step (an SX function)."""
+    import casadi as ca
+
+    names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+    ops = [names.get(f.instruction_id(k)) for k in range(f.n_instructions())]
+    return len(ops), ops.count("OP_SIN") + ops.count("OP_COS")
+
+
+def section_lean_loop(pkg, pkg_dir: Path, quick: bool) -> dict:
+    """The loop in chained coordinates against the hand-written CasADi loop, same run."""
+    import casadi as ca
+    import handwritten_casadi as hc
+
+    T = 5.0 if quick else 30.0
+    N = int(round(T / DT))
+    reps = 3 if quick else 7
+    p = pkg.params()
+    th = np.asarray(THETA_TRUE, dtype=float)
+    q0 = pkg.q_from_Z(Z0, p=p)
+    x0 = pkg._runtime.initial_state(q0, np.zeros(2))
+    xz0 = pkg._runtime._to_xz(x0, p)
+    hand = hc.compiled_chunk(pkg.metadata["chunk"])
+    runs = {
+        "h": ("hand-written CasADi loop in (Z, u), buffer (baseline)",
+              lambda: run_chunks_named(hand, xz0, N, {"theta": th})),
+        "z_buffer": ("generated loop in (Z, u): sim_chunk_z via buffer",
+                     lambda: run_chunks_named(pkg.functions["sim_chunk_z"], xz0, N,
+                                              {"theta": th, "p": p})),
+        "zs_buffer": ("... tau held over each step (sim_chunk_sampled_z: the law once "
+                      "per step)", lambda: run_chunks_named(
+                          pkg.functions["sim_chunk_sampled_z"], xz0, N, {"theta": th, "p": p})),
+        "q_buffer": ("generated loop in (q, v): sim_chunk via buffer",
+                     lambda: run_chunks_named(pkg.functions["sim_chunk"], x0, N,
+                                              {"theta": th, "p": p})),
+        "z": ('simulate(coordinates="z")',
+              lambda: pkg.simulate(q0=q0, T=T, dt=DT, disturbance=None, coordinates="z")),
+        "q": ("simulate() (the loop in q, the default)",
+              lambda: pkg.simulate(q0=q0, T=T, dt=DT, disturbance=None)),
+    }
+    # interleaved repeats: the same machine state for every row
+    best = {k: math.inf for k in runs}
+    results = {}
+    for _ in range(reps):
+        for k, (_, fn) in runs.items():
+            t0 = time.perf_counter()
+            results[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    us = {k: best[k] / N * 1e6 for k in runs}
+    counts = {"h": _op_counts(hc.step_function()),
+              "z_buffer": _op_counts(ca.Function.load(str(pkg_dir / "casadi" /
+                                                          "sim_step_z.casadi"))),
+              "q_buffer": _op_counts(ca.Function.load(str(pkg_dir / "casadi" /
+                                                          "sim_step.casadi")))}
+    counts["z"], counts["q"] = counts["z_buffer"], counts["q_buffer"]
+    counts["zs_buffer"] = _op_counts(ca.Function.load(str(pkg_dir / "casadi" /
+                                                           "sim_step_sampled_z.casadi")))
+    gap = float(np.max(np.abs(results["h"][[0, 1, 2, 5, 6, 7, 8]]
+                              - results["z_buffer"][[0, 1, 2, 5, 6, 7, 8]])))
+    rows = [[label, us[k], us[k] / us["h"], *counts[k]] for k, (label, _) in runs.items()]
+    text = table("1b. the lean closed loop (unicycle, chained coordinates) vs a hand-written "
+                 "CasADi loop", ["loop", "us/step", "x hand loop", "instructions/step",
+                                 "sin+cos/step"], rows,
+                 f"{N} RK4 steps of 1 ms, no disturbance, min of {reps} interleaved repeats; "
+                 f"hand loop and sim_chunk_z end {gap:.2g} apart in Z, theta_hat, e_w at "
+                 f"t = {T:g} s (rounding amplified by the chattering of sgn(s)).")
+    return {"table": text, "us_per_step": us, "ratio_vs_hand": {k: us[k] / us["h"]
+                                                                 for k in runs},
+            "instructions": {k: c[0] for k, c in counts.items()},
+            "transcendental": {k: c[1] for k, c in counts.items()}, "state_gap": gap,
+            "lean_ratio": us["z_buffer"] / us["h"]}
 
 
 def section_closed_loop(pkg, pkg_dir: Path, quick: bool) -> dict:
@@ -938,6 +1034,9 @@ def main(argv: list[str] | None = None) -> int:
             verdicts.append(verdict("closed_loop_floor_us_per_step",
                                     r["us_per_step"]["a_buffer"]))
             verdicts.append(verdict("speedup_vs_numpy", r["speedup_vs_a"]["b"]))
+            lean = section_lean_loop(pkg, pkg_dir, args.quick)
+            out["sections"]["lean-loop"] = lean
+            verdicts.append(verdict("lean_loop_ratio", lean["lean_ratio"]))
         if "2" in only:
             r = section_controller(pkg, pkg_dir, args.quick)
             out["sections"]["controller"] = r
