@@ -225,7 +225,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         pkg_dir = ensure_package(args.target, out=args.gen_dir,
                                  progress=_progress(args.quiet))
     res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
-                workers=args.workers)
+                workers=args.workers, engine=args.engine)
     print(res.summary())
     if args.out:
         print(f"wrote {res.save(args.out)}")
@@ -307,6 +307,9 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    p.add_argument("--engine", choices=("map", "batched"), default="map",
+                   help="map: the loop in q per run; batched: the runs as SIMD lanes of the "
+                        "loop in chained coordinates (where the model has one)")
     p.add_argument("--out", metavar="FILE.json")
     p.add_argument("--gen-dir", default="generated")
     p.add_argument("--quiet", action="store_true")

@@ -124,8 +124,8 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
     # __init__.py, _runtime.py, _controller.py, _plant.py, _law.py, two CasADi C files,
-    # controller .c/.h, main.c
-    assert n_text == 10
+    # the batched loop's C, controller .c/.h, main.c
+    assert n_text == 11
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 

@@ -19,7 +19,7 @@ import sympy as sp
 
 from codegen.laws.design import LawDesign
 from codegen.numeric.catalogue import Block, Layout, StateLayout
-from codegen.numeric.closed_loop import rk4_functions, solve_small
+from codegen.numeric.closed_loop import rk4, rk4_functions, solve_small
 from codegen.symbolic.to_casadi import Translator
 
 
@@ -69,10 +69,14 @@ def _table(des: LawDesign, P: ca.SX, theta: ca.SX | None) -> dict:
 
 def chained_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
                        saturate: Callable[..., dict],
-                       function: Callable[..., ca.Function]
+                       function: Callable[..., ca.Function], trig_input: bool = False
                        ) -> tuple[ca.Function, ca.Function]:
     """``sim_step_z`` and ``sim_step_sampled_z``: the inputs and outputs of ``sim_step``
-    with x in chained coordinates."""
+    with x in chained coordinates. With ``trig_input``, ``sim_step_batch_z`` instead (and
+    None): sin t, cos t, sin h/2, cos h/2 are a last input ``trig`` and the outputs are
+    x_next and y only, so the step calls no transcendental function at all (for the
+    batched loop of :mod:`codegen.backends.c.batched`, which takes them once per step for
+    every run)."""
     cl = des.chained
     assert cl is not None
     d = des.derivation
@@ -82,7 +86,9 @@ def chained_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
     w = ca.SX.sym("w", len(d.v))
     theta = ca.SX.sym("theta", len(d.spec.unknown))
     P = ca.SX.sym("p", len(des.parameters))
-    s0, c0, sh, ch = ca.sin(t), ca.cos(t), ca.sin(h / 2), ca.cos(h / 2)
+    trig = ca.SX.sym("trig", 4)
+    s0, c0, sh, ch = ((trig[0], trig[1], trig[2], trig[3]) if trig_input else
+                      (ca.sin(t), ca.cos(t), ca.sin(h / 2), ca.cos(h / 2)))
     sin_t, cos_t = sp.sin(des.t), sp.cos(des.t)
     stages: dict[int, tuple[ca.SX, ca.SX]] = {}
 
@@ -114,6 +120,13 @@ def chained_loop_steps(des: LawDesign, layout: StateLayout, prefix: str,
         Zdot = tr.matrix(cl.Zdot)
         return ca.vertcat(Zdot, udot, *[c[f"{n}_dot"] for n in layout.controller]), c
 
+    if trig_input:
+        k1, c1 = field(t, x)
+        y = ca.vertcat(*[c1[b.name] for b in layout.y.blocks])
+        x_next = rk4(lambda tt, xx: field(tt, xx)[0], t, x, h, k1)
+        ins = [x, t, w, theta, P, h, trig]
+        return (function(f"{prefix}_sim_step_batch_z", ins, [x_next, y],
+                         ["x", "t", "w", "theta", "p", "h", "trig"], ["x_next", "y"]), None)
     # the state in q, v at (t, x), for the result (once per step, not per RK4 stage)
     q, v = _q_v(des, layout, x, P)
     xq = ca.vertcat(q, v, *[layout.x.split(x)[n] for n in layout.controller])

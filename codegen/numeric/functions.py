@@ -179,6 +179,10 @@ def build_casadi(des: LawDesign, prefix: str) -> CasadiModel:
         fns["sim_step_z"], fns["sim_step_sampled_z"] = chained_loop_steps(
             des, layout_z, prefix, saturated, _function)
         fns["q_of_xz"] = q_of_xz(des, layout_z, prefix, _function)
+        batch, _ = chained_loop_steps(des, layout_z, prefix, saturated, _function,
+                                      trig_input=True)
+        if not _calls_transcendental(batch):  # else it would not vectorise (batched.py)
+            fns["sim_step_batch_z"] = batch
         layout = dataclasses.replace(layout, x_z=layout_z.x)
     return CasadiModel(prefix=prefix, functions=fns, sim_step=sim_step,
                        sim_step_sampled=sim_sampled, step=step_function(des, sy, prefix),
@@ -301,6 +305,15 @@ def spec_info_function(prefix: str, sha256: str, tau_max: float) -> ca.Function:
 def sha256_from_info(values: object) -> str:
     """The hex digest back from the ``sha256`` output of ``spec_info``."""
     return bytes(int(round(float(x))) for x in ca.DM(values).full().ravel()).hex()
+
+
+_TRANSCENDENTAL = {ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW,
+                   ca.OP_TANH, ca.OP_SINH, ca.OP_COSH, ca.OP_ASIN, ca.OP_ACOS, ca.OP_ATAN,
+                   ca.OP_ATAN2, ca.OP_CONSTPOW}
+
+
+def _calls_transcendental(f: ca.Function) -> bool:
+    return any(f.instruction_id(k) in _TRANSCENDENTAL for k in range(f.n_instructions()))
 
 
 def _function(name: str, ins: list, outs: list, names_in: list, names_out: list) -> ca.Function:

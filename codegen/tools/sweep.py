@@ -245,6 +245,17 @@ def _batch(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
     return run_group(_package(path), cases, T, dt)
 
 
+def _batch_simd(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+    from codegen.tools.batched import run_group_batched
+
+    return run_group_batched(_package(path), cases, T, dt)
+
+
+#: how a sweep advances its runs: CasADi's map of the loop in q ("map"), or the batched
+#: loop in chained coordinates with the runs as SIMD lanes ("batched", codegen.tools.batched)
+ENGINES = ("map", "batched")
+
+
 def draw_cases(pkg: ModuleType, runs: int, *, seed: int = 0, q_spread: float = 0.5,
                theta_spread: float = 0.5) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """The sweep's runs ``(q0, theta, disturbance seed)``, drawn from ``seed``."""
@@ -264,7 +275,7 @@ def draw_cases(pkg: ModuleType, runs: int, *, seed: int = 0, q_spread: float = 0
 def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float | None = None,
           seed: int = 0, q_spread: float = 0.5, theta_spread: float = 0.5,
           executor: Executor | None = None, workers: int | None = None,
-          batch: int | None = None) -> SweepResult:
+          batch: int | None = None, engine: str = "map") -> SweepResult:
     """``runs`` disturbed closed loops with random initial states and parameter errors.
 
     ``dt=None`` is the spec's ``[simulation] dt``. q0 = spec's initial state +
@@ -272,8 +283,9 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float |
     (1 + U(−theta_spread, theta_spread)); disturbance seed = run index + seed.
 
     The runs are cut into groups of ``batch`` (default 32, or runs / workers when that is
-    smaller), one task each. Without ``executor`` the tasks run on a thread pool of
-    ``workers`` threads (default: all cores).
+    smaller; 256 with ``engine="batched"``), one task each. Without ``executor`` the tasks
+    run on a thread pool of ``workers`` threads (default: all cores). ``engine`` is one of
+    :data:`ENGINES`.
 
     Bad arguments (``runs < 1``, ``dt <= 0``, ``T`` shorter than one step, ...) raise
     :class:`~codegen.errors.ArgumentError` (a ``ValueError``) before any run, see
@@ -281,7 +293,13 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float |
     """
     check_arguments(runs, T=T, dt=dt, seed=seed, workers=workers, batch=batch,
                     q_spread=q_spread, theta_spread=theta_spread)
+    if engine not in ENGINES:
+        raise ArgumentError("engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
     path = str(Path(package).resolve())
+    if engine == "batched":
+        from codegen.tools.batched import library
+
+        library(_package(path))  # compiled before the clock starts, refused early
     if dt is None:  # the spec's step: small inertias need less than 1 ms (verify says)
         dt = float(_package(path).metadata["simulation"]["dt"])
         check_horizon(T, dt)
@@ -289,13 +307,15 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float |
                        theta_spread=theta_spread)
     nworkers = workers or os.cpu_count() or 1
     # groups of 32, fewer when that leaves a worker idle
-    bsize = batch or max(1, min(32, -(-runs // nworkers)))
+    cap = 256 if engine == "batched" else 32
+    bsize = batch or max(1, min(cap, -(-runs // nworkers)))
+    task = _batch_simd if engine == "batched" else _batch
     own = executor is None
     if own:
         executor = ThreadPoolExecutor(max_workers=nworkers)
     t0 = time.perf_counter()
     try:
-        futs = [executor.submit(_batch, path, cases[k:k + bsize], T, dt)
+        futs = [executor.submit(task, path, cases[k:k + bsize], T, dt)
                 for k in range(0, runs, bsize)]
         rows = np.vstack([f.result() for f in futs])
     finally:
@@ -307,4 +327,5 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float |
                        unphysical=rows[:, 5] > 0, seconds=secs,
                        runs_per_second=runs / secs, workers=nworkers,
                        meta={"T": T, "dt": dt, "runs": runs, "seed": seed,
-                             "executor": type(executor).__name__, "batch": bsize})
+                             "executor": type(executor).__name__, "batch": bsize,
+                             "engine": engine})

@@ -23,7 +23,7 @@ TEMPLATES = "python"
 #: the closed-loop functions, about half of the C: compiled as a second translation unit
 SIMULATION_FUNCTIONS = ("sim_chunk", "sim_chunk_sampled", "sim_step", "sim_step_sampled",
                         "sim_chunk_z", "sim_chunk_sampled_z", "sim_step_z",
-                        "sim_step_sampled_z")
+                        "sim_step_sampled_z", "sim_step_batch_z")
 #: the runtime module, copied into every package as ``_runtime.py``
 RUNTIME = Path(__file__).with_name("runtime.py")
 #: the controller loop, copied into every package as ``_controller.py``
@@ -63,6 +63,10 @@ def render(inp: PackageInput) -> dict[str, str]:
     ctx = dict(header_py=header(spec, "#"), name=name, summary=spec.summary)
     files["__init__.py"] = environment().get_template(
         f"{TEMPLATES}/package_init.py.j2").render(**ctx)
+    if "sim_step_batch_z" in fns:  # the batched loop for sweeps (codegen.tools.batched)
+        from codegen.backends.c.batched import batched_c
+
+        files[f"{name}_batch.c"] = batched_c(fns["sim_step_batch_z"], name, header(spec, "//"))
     files["_runtime.py"] = shipped(header(spec, "#"), runtime_source())
     files["_controller.py"] = shipped(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
     files["_plant.py"] = shipped(header(spec, "#"), PLANT.read_text(encoding="utf-8"))
