@@ -55,6 +55,8 @@ TARGETS = {
     "controller_step_us": ("Controller.step", 1.0, "us/call", "max"),
     "plant_rhs_ratio": ("Plant.rhs / hand buffer wrapper (same run)", 1.5, "x", "max"),
     "lean_loop_ratio": ("sim_chunk_z / hand CasADi loop (same run)", 0.5, "x", "max"),
+    "monte_carlo_batched_ratio": ("batched sweep / threads sweep, runs/s (same run)", 3.0,
+                                  "x", "min"),
     "generate_unicycle_s": ("unicycle spec -> compiled package", 3.0, "s", "max"),
     "generate_two_trailers_s": ("two-trailer (n = 5) spec -> compiled package", 30.0, "s",
                                 "max"),
@@ -919,13 +921,21 @@ def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
         rp = sweep(pkg_dir, runs, T=30.0, executor=ex, workers=workers)
     wall_p = time.perf_counter() - t0
     same = bool(np.array_equal(r.final_Z_norm, rp.final_Z_norm, equal_nan=True))
+    # the batched engine (SIMD lanes, loop in chained coordinates), same runs, same run
+    rb = sweep(pkg_dir, runs, T=30.0, workers=workers, engine="batched")
+    r2 = sweep(pkg_dir, runs, T=30.0, workers=workers)  # map again: the machine's drift
+    map_best = max(r.runs_per_second, r2.runs_per_second)
+    gap = float(np.nanmax(np.abs(rb.final_Z_norm - r.final_Z_norm)))
 
     def row(label, res, wall):
         return [label, workers, wall, runs / wall, wall * workers / runs / 30000 * 1e6,
                 int(res.diverged.sum())]
 
     rows = [row(f"{runs} x 30 s, threads (default)", r, r.seconds),
-            row(f"{runs} x 30 s, ProcessPoolExecutor", rp, wall_p)]
+            row(f"{runs} x 30 s, ProcessPoolExecutor", rp, wall_p),
+            row(f"{runs} x 30 s, engine='batched' ({rb.meta['batch']} SIMD lanes)", rb,
+                rb.seconds),
+            row(f"{runs} x 30 s, threads again", r2, r2.seconds)]
     text = table("4. Monte Carlo sweep, unicycle (codegen.sweep)",
                  ["runs (dt 1 ms, disturbed)", "workers", "wall s", "runs/s", "core-us/step",
                   "diverged"], rows,
@@ -933,8 +943,13 @@ def section_monte_carlo(pkg_dir: Path, quick: bool) -> dict:
                  f"sim_chunk.map({r.meta['batch']}), one task per group; the default runs "
                  "the tasks on a thread pool (CasADi releases "
                  "the GIL). The process row includes the pool start-up and one package "
-                 f"import per worker; identical results: {same}.")
+                 f"import per worker; identical results: {same}. The batched engine runs "
+                 "the loop in chained coordinates (each lane equals simulate(coordinates="
+                 f"'z') bit for bit; |Z(T)| within {gap:.2g} of the loop in q): "
+                 f"{rb.runs_per_second / map_best:.2f}x the better threads row.")
     return {"table": text, "runs": runs, "workers": workers, "seconds": r.seconds,
+            "batched_runs_per_second": rb.runs_per_second,
+            "batched_ratio": rb.runs_per_second / map_best,
             "runs_per_second": r.runs_per_second, "diverged": int(r.diverged.sum()),
             "processes_seconds": wall_p, "processes_runs_per_second": runs / wall_p,
             "identical": same, "summary": r.summary()}
@@ -1061,6 +1076,7 @@ def main(argv: list[str] | None = None) -> int:
             r = section_monte_carlo(pkg_dir, args.quick)
             out["sections"]["monte-carlo"] = r
             verdicts.append(verdict("monte_carlo_runs_per_s", r["runs_per_second"]))
+            verdicts.append(verdict("monte_carlo_batched_ratio", r["batched_ratio"]))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
