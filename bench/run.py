@@ -711,7 +711,7 @@ def trailer_spec(k: int) -> str:
         "", "[chained]", f"h1 = {json.dumps(h1)}", f"h2 = {json.dumps(h2)}",
         "", "[controller]", "k_u = [0.5, 1.0]", f"rho = [{json.dumps([1.0] * (n - 2))}]",
         "c = 0.5", "tau_max = 0.15", "Lambda = [1.0, 1.0]",
-        f"Gamma = {json.dumps([5.0, 1.0] * (k + 1))}", 'heat = "norm2_sin"',
+        "Gamma = 5.0", 'heat = "norm2_sin"',  # times I: one per base parameter
         "", "[simulation]", f"q0 = {json.dumps(q0)}", "v0 = [0.0, 0.0]", "T = 30.0",
         "dt = 0.001", "disturbance = 0.1", "hold = 0.01", "seed = 0", "",
     ])
