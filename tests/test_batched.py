@@ -60,3 +60,21 @@ def test_gcc_vectorises_the_lane_loop(pkg, shared_package, tmp_path):
                 if ln.strip().startswith("for (b = 0; b < B; ++b)"))
     assert re.search(rf"unicycle_batch\.c:{line}:\d+: optimized: loop vectorized", res.stderr), \
         res.stderr[:2000]
+
+
+def test_lanes_with_actuator_limits_equal_the_scalar_loop(tmp_path):
+    """fmin/fmax of the saturation in the lane loop (tau_limit below the paper's max |tau|)."""
+    import codegen
+    from codegen.pipeline import GenerateConfig, generate
+    from codegen.spec.variant import controller_variant
+
+    spec = tmp_path / "unicycle_lim.toml"
+    spec.write_text(controller_variant("unicycle", "lim", tau_limit=[0.05, 0.05]))
+    pkg = import_package(generate(codegen.load_model(spec), GenerateConfig(out=tmp_path)).path)
+    cases = draw_cases(pkg, 3, seed=1)
+    out = run_group_batched(pkg, cases, 3.0, 1e-3)
+    for i, (q0, theta, seed) in enumerate(cases):
+        r = pkg.simulate(q0=q0, theta=theta, seed=seed, T=3.0, coordinates="z")
+        assert np.abs(r["tau"]).max() <= 0.05 + 1e-15
+        ref = [np.linalg.norm(r["Z"][-1]), np.abs(r["tau"]).max(), r["V"][0], r["V"][-1]]
+        assert np.max(np.abs(out[i, :4] - ref)) <= 1e-9, (i, out[i], ref)

@@ -69,6 +69,7 @@ def _lane_indexed(body: str, f: ca.Function) -> str:
     out = re.sub(r"if \(res\[0\]!=0\) res\[0\]\[(\d+)\]=", r"XN[\1*B + b]=", out)
     out = re.sub(r"if \(res\[1\]!=0\) res\[1\]\[(\d+)\]=", r"YK[\1*B + b]=", out)
     out = out.replace("casadi_sq(", "nh_sq(").replace("casadi_fabs(", "fabs(")
+    out = out.replace("casadi_fmin(", "fmin(").replace("casadi_fmax(", "fmax(")
     out = out.replace("casadi_sign(", "nh_sign(").replace("casadi_real ", "double ")
     if re.search(r"\barg\[|\bres\[|casadi_\w+\(", out):
         left = re.search(r"\barg\[|\bres\[|casadi_\w+\(", out)

@@ -66,7 +66,11 @@ def render(inp: PackageInput) -> dict[str, str]:
     if "sim_step_batch_z" in fns:  # the batched loop for sweeps (codegen.tools.batched)
         from codegen.backends.c.batched import batched_c
 
-        files[f"{name}_batch.c"] = batched_c(fns["sim_step_batch_z"], name, header(spec, "//"))
+        try:
+            files[f"{name}_batch.c"] = batched_c(fns["sim_step_batch_z"], name,
+                                                 header(spec, "//"))
+        except GenerationError:  # a construct the lane rewrite does not know: no batch
+            pass
     files["_runtime.py"] = shipped(header(spec, "#"), runtime_source())
     files["_controller.py"] = shipped(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
     files["_plant.py"] = shipped(header(spec, "#"), PLANT.read_text(encoding="utf-8"))
