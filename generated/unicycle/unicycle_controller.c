@@ -48,9 +48,9 @@
   #endif
 #endif
 
-casadi_real casadi_sq(casadi_real x) { return x*x;}
+static casadi_real casadi_sq(casadi_real x) { return x*x;}
 
-casadi_real casadi_fabs(casadi_real x) {
+static casadi_real casadi_fabs(casadi_real x) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
   return x>0 ? x : -x;
@@ -59,28 +59,18 @@ casadi_real casadi_fabs(casadi_real x) {
 #endif
 }
 
-casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
+static casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
 #ifndef casadi_inf
   #define casadi_inf INFINITY
 #endif
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void unicycle_controller_casadi_version(int* major, int* minor, int* patch) {
-  *major = 3;
-  *minor = 8;
-  *patch = 2;
-}
-CASADI_SYMBOL_EXPORT int unicycle_controller_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int unicycle_controller_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
-static const casadi_int casadi_s0[3] = {1, 1, 1};
-static const casadi_int casadi_s1[3] = {3, 1, 1};
-static const casadi_int casadi_s2[3] = {2, 1, 1};
-static const casadi_int casadi_s3[3] = {19, 1, 1};
 
 /* unicycle_controller_eval:(t,q[3],v[2],theta_hat[2],e_w[2],p[19],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -339,104 +329,22 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int unicycle_controller_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+static int unicycle_controller_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int unicycle_controller_eval_checkout(void) {
-  return 0;
-}
 
-CASADI_SYMBOL_EXPORT void unicycle_controller_eval_release(int mem) {
-}
 
-CASADI_SYMBOL_EXPORT void unicycle_controller_eval_incref(void) {
-}
 
-CASADI_SYMBOL_EXPORT void unicycle_controller_eval_decref(void) {
-}
 
-CASADI_SYMBOL_EXPORT casadi_int unicycle_controller_eval_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int unicycle_controller_eval_n_out(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_real unicycle_controller_eval_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
 
-CASADI_SYMBOL_EXPORT const char* unicycle_controller_eval_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "t";
-    case 1: return "q";
-    case 2: return "v";
-    case 3: return "theta_hat";
-    case 4: return "e_w";
-    case 5: return "p";
-    case 6: return "dt";
-    default: return 0;
-  }
-}
 
-CASADI_SYMBOL_EXPORT const char* unicycle_controller_eval_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "tau";
-    case 1: return "theta_hat_next";
-    case 2: return "e_w_next";
-    case 3: return "status";
-    case 4: return "Z";
-    case 5: return "u_d";
-    case 6: return "s";
-    case 7: return "V2";
-    case 8: return "saturated";
-    default: return 0;
-  }
-}
 
-CASADI_SYMBOL_EXPORT const casadi_int* unicycle_controller_eval_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s2;
-    case 4: return casadi_s2;
-    case 5: return casadi_s3;
-    case 6: return casadi_s0;
-    default: return 0;
-  }
-}
 
-CASADI_SYMBOL_EXPORT const casadi_int* unicycle_controller_eval_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s2;
-    case 2: return casadi_s2;
-    case 3: return casadi_s0;
-    case 4: return casadi_s1;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
-    case 7: return casadi_s0;
-    case 8: return casadi_s0;
-    default: return 0;
-  }
-}
 
-CASADI_SYMBOL_EXPORT int unicycle_controller_eval_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 9;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
 
-CASADI_SYMBOL_EXPORT int unicycle_controller_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
 
 
 

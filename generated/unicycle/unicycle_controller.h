@@ -16,6 +16,29 @@ extern "C" {
 #define UNICYCLE_NTHETA 2
 #define UNICYCLE_NP 19
 
+/* Indices of the runtime parameters in p: c->p[UNICYCLE_P_c] = 0.6; */
+enum {
+  UNICYCLE_P_R = 0,
+  UNICYCLE_P_L = 1,
+  UNICYCLE_P_k_u1 = 2,
+  UNICYCLE_P_k_u2 = 3,
+  UNICYCLE_P_rho_1_1 = 4,
+  UNICYCLE_P_c = 5,
+  UNICYCLE_P_Lambda_1_1 = 6,
+  UNICYCLE_P_Lambda_1_2 = 7,
+  UNICYCLE_P_Lambda_2_1 = 8,
+  UNICYCLE_P_Lambda_2_2 = 9,
+  UNICYCLE_P_Gamma_1 = 10,
+  UNICYCLE_P_Gamma_2 = 11,
+  UNICYCLE_P_phi = 12,
+  UNICYCLE_P_sigma = 13,
+  UNICYCLE_P_sliding_scale = 14,
+  UNICYCLE_P_adapt_scale = 15,
+  UNICYCLE_P_goal_x = 16,
+  UNICYCLE_P_goal_y = 17,
+  UNICYCLE_P_goal_theta = 18
+};
+
 typedef struct {
   double theta_hat[2];
   double e_w[2];

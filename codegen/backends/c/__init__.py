@@ -54,6 +54,16 @@ def step_bindings(meta: dict) -> tuple[list[str], list[str]]:
                               "controller does not know") from None
 
 
+def _parameter_index(meta: dict) -> list[tuple[str, int]]:
+    """(name, index) of every runtime parameter, for the header's named indices."""
+    out = []
+    for i, nm in enumerate(meta["p_names"]):
+        if not _IDENTIFIER.match(nm):
+            raise GenerationError("C backend", f"parameter {nm!r} is no C identifier")
+        out.append((nm, i))
+    return out
+
+
 def _goal(meta: dict) -> dict | None:
     """The goal pose's entries of p: their indices and the coordinate names (C comments)."""
     goal = meta.get("goal")
@@ -63,12 +73,49 @@ def _goal(meta: dict) -> dict | None:
     return {"keys": goal["keys"], "index": [names.index(nm) for nm in goal["p_names"]]}
 
 
+def internal_only(src: str, keep: str) -> str:
+    """CasADi's C of one function with nothing exported: ``keep`` (the evaluation) and the
+    helpers become ``static``; the external-function API (n_in, name_in, sparsity, work,
+    version, …) and its sparsity tables go, so the standalone controller exports only its
+    own public functions and compiles warning-free (``-Wall -Wextra -pedantic
+    -Wmissing-prototypes``)."""
+    out: list[str] = []
+    lines = src.split("\n")
+    i = 0
+    while i < len(lines):
+        ln = lines[i]
+        if ln.startswith("CASADI_SYMBOL_EXPORT "):
+            head = ln[len("CASADI_SYMBOL_EXPORT "):]
+            block = [ln]
+            while not (block[-1].rstrip().endswith("}") and (len(block) == 1 or
+                                                             block[-1] == "}")):
+                i += 1
+                block.append(lines[i])
+            i += 1
+            if re.match(rf"\w+ {re.escape(keep)}\(", head):
+                out.append("static " + head)
+                out.extend(block[1:])
+            continue
+        if re.match(r"static const casadi_int casadi_s\d+\[", ln):
+            i += 1
+            continue
+        if re.match(r"casadi_real casadi_\w+\(", ln):
+            ln = "static " + ln
+        out.append(ln)
+        if re.match(r"static int casadi_f\d+\(.*\) \{$", ln):
+            # CasADi's signature carries work arrays a straight-line function never uses
+            out.append("  (void)iw; (void)w; (void)mem;")
+        i += 1
+    return "\n".join(out)
+
+
 def _block_size(blocks: list[dict], name: str) -> int:
     return next((b["size"] for b in blocks if b["name"] == name), 0)
 
 
 def render(inp: PackageInput) -> dict[str, str]:
-    """The controller's header and source and an example ``main.c``."""
+    """The controller's header and source, an example ``main.c``, and a Makefile and a
+    CMakeLists.txt that build the static library and the example."""
     spec, name, meta = inp.spec, inp.name, inp.metadata
     step = inp.catalogue.functions["step"]
     # its own copy of the step under another C name, so that it links next to
@@ -86,9 +133,12 @@ def render(inp: PackageInput) -> dict[str, str]:
         p_names=inp.law.parameter_names, states=controller_states(meta),
         step_args=step_args, step_res=step_res, guard=f"{name.upper()}_CONTROLLER_H",
         sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w(),
-        c_step=c_step.name(), casadi_step_c=casadi_c([c_step], f"{name}_controller.c"),
-        goal=_goal(meta))
+        c_step=c_step.name(),
+        casadi_step_c=internal_only(casadi_c([c_step], f"{name}_controller.c"), c_step.name()),
+        goal=_goal(meta), header_make=header(spec, "#"), p_index=_parameter_index(meta))
     env = environment()
     return {f"{name}_controller.h": env.get_template(f"{TEMPLATES}/controller.h.j2").render(**ctx),
             f"{name}_controller.c": env.get_template(f"{TEMPLATES}/controller.c.j2").render(**ctx),
-            "main.c": env.get_template(f"{TEMPLATES}/main.c.j2").render(**ctx)}
+            "main.c": env.get_template(f"{TEMPLATES}/main.c.j2").render(**ctx),
+            "Makefile": env.get_template(f"{TEMPLATES}/Makefile.j2").render(**ctx),
+            "CMakeLists.txt": env.get_template(f"{TEMPLATES}/CMakeLists.txt.j2").render(**ctx)}
