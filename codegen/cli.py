@@ -287,7 +287,8 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--seed", type=int, default=None, help="disturbance seed")
     p.add_argument("--no-disturbance", action="store_true")
     p.add_argument("--sampled", action="store_true", help="hold tau over each step")
-    p.add_argument("--p", nargs="*", metavar="NAME=VALUE", help="override runtime parameters")
+    p.add_argument("--p", action="append", metavar="NAME=VALUE",
+                   help="override a runtime parameter (repeat the flag for more)")
     p.add_argument("--goal", metavar="x=X,y=Y,theta=A",
                    help="drive to this goal pose (specs with planar symmetry; keys are the "
                         "spec's position and first heading)")
@@ -335,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="verb", required=True, metavar="VERB")
     _add_model_verbs(sub)
     _add_run_verbs(sub)
+    for verb in sub.choices.values():  # --debug after the verb too
+        verb.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                          help="show tracebacks")
     return ap
 
 

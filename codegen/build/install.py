@@ -68,24 +68,38 @@ def check_target(target: Path) -> None:
 @contextlib.contextmanager
 def lock(target: Path) -> Iterator[None]:
     """An exclusive lock on ``OUT/.NAME.lock``: created if missing, never truncated, and
-    never through a symlink (O_NOFOLLOW), so the lock cannot damage another file."""
+    never through a symlink (O_NOFOLLOW), so the lock cannot damage another file. The
+    holder removes it before it lets go; a waiter that then finds its file gone (or
+    replaced) opens the lock anew, so no ``.NAME.lock`` is left behind."""
     target.parent.mkdir(parents=True, exist_ok=True)
     lockfile = target.parent / f".{target.name}.lock"
-    try:
-        fd = os.open(lockfile, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
-    except OSError as exc:
-        raise GenerationError(str(lockfile), f"cannot open the lock file ({exc.strerror}; "
-                              "a symlink is refused)") from None
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
+    while True:
+        try:
+            fd = os.open(lockfile, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC,
+                         0o644)
+        except OSError as exc:
+            raise GenerationError(str(lockfile), f"cannot open the lock file ({exc.strerror}; "
+                                  "a symlink is refused)") from None
+        held = os.fstat(fd)
+        if not stat.S_ISREG(held.st_mode):
+            os.close(fd)
             raise GenerationError(str(lockfile), "the lock file is not a regular file")
         fcntl.flock(fd, fcntl.LOCK_EX)
         try:
-            yield
-        finally:
-            fcntl.flock(fd, fcntl.LOCK_UN)
+            now = os.stat(lockfile, follow_symlinks=False)
+        except FileNotFoundError:
+            now = None
+        if now is not None and (now.st_ino, now.st_dev) == (held.st_ino, held.st_dev):
+            break
+        os.close(fd)  # the previous holder removed this file: lock the new one
+    try:
+        yield
     finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lockfile)
+        fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
 
 def swap(tmp: Path, target: Path) -> None:
     """Replace ``target`` by ``tmp`` with renames only, so a crash leaves one of the two."""

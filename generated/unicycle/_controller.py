@@ -174,9 +174,26 @@ class Controller:
             for a in mon.values():
                 a[:] = 0.0
 
-    def state(self, name: str) -> np.ndarray:
-        """The current value of the controller state ``name`` (a copy)."""
+    def state(self, name: str | None = None) -> Any:
+        """The current value of the controller state ``name`` (a copy); without a name,
+        every state by name (what ``set_state`` takes back: a snapshot to save)."""
+        if name is None:
+            return {s: pair[self._cur].copy() for s, pair in self._states.items()}
         return self._states[name][self._cur].copy()
+
+    def set_state(self, states: Any) -> None:
+        """Restore controller states from a dict by name (``state()``'s snapshot; states not
+        named keep their values), checked for size and finiteness."""
+        if not isinstance(states, dict):
+            raise ValueError(f"{_NAME}: set_state needs a dict of states by name "
+                             f"({', '.join(self._states)}), got {type(states).__name__}")
+        unknown = [k for k in states if k not in self._states]
+        if unknown:
+            raise ValueError(f"{_NAME}: no controller state {unknown[0]!r}; states: "
+                             f"{', '.join(self._states)}")
+        vals = {k: _vec(v, self._states[k][0].size, k) for k, v in states.items()}
+        for k, v in vals.items():
+            self._states[k][self._cur][:] = v
 
     @property
     def theta_hat(self) -> np.ndarray:

@@ -325,7 +325,16 @@ class SimResult(dict):
     """Arrays t, the blocks of x (q, v, theta_hat, e_w), the blocks of y (Z, u, tau, V),
     and disturbance, theta, p, sampled (also as attributes)."""
 
-    __getattr__ = dict.__getitem__
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self[key]
+        except KeyError:  # hasattr, copy and pickle ask for attributes that are not keys
+            raise AttributeError(key) from None
+
+    def __repr__(self) -> str:
+        n = len(self["t"]) if "t" in self else 0
+        return (f"SimResult({_NAME}, {n} samples, "
+                f"t = {float(self['t'][-1]) if n else 0.0:g} s; keys: {', '.join(self)})")
 
 
 def _outputs(f: Any, **inputs: Any) -> dict[str, np.ndarray]:
