@@ -39,6 +39,8 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 RESULTS = HERE / "results" / "latest.json"
+#: where ``--quick`` writes (not tracked: .gitignore)
+QUICK_RESULTS = HERE / "results" / "quick.json"
 SECTIONS = {"1": "closed-loop", "2": "controller", "3": "generation", "4": "monte-carlo"}
 Z0 = (1.0, 1.0, 1.0)          # NOTES item 8
 THETA_HAT0 = (0.5, 0.5)
@@ -1002,9 +1004,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--package", type=Path, default=None,
                     help="use this generated unicycle package instead of generating a "
                          "fresh one into a temp dir")
-    ap.add_argument("--out", type=Path, default=RESULTS, help=f"JSON output ({RESULTS})")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"JSON output (default {RESULTS}; with --quick {QUICK_RESULTS}, so a "
+                         "smoke run never replaces the tracked results)")
     ap.add_argument("--_worker-generate", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = QUICK_RESULTS if args.quick else RESULTS
     if args._worker_generate:
         _worker_generate(*args._worker_generate)
         return 0
