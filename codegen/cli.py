@@ -224,8 +224,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with _time_limit(args):
         pkg_dir = ensure_package(args.target, out=args.gen_dir,
                                  progress=_progress(args.quiet))
-    res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
-                workers=args.workers, engine=args.engine)
+    if args.scheduler:
+        from codegen.tools.distributed import cluster_executor
+
+        with cluster_executor(args.scheduler) as (executor, nthreads):
+            res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
+                        workers=args.workers or nthreads, engine=args.engine,
+                        executor=executor)
+    else:
+        res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
+                    workers=args.workers, engine=args.engine)
     print(res.summary())
     if args.out:
         print(f"wrote {res.save(args.out)}")
@@ -308,6 +316,9 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on a Dask cluster (pip install '.[dask]'); every worker must "
+                        "see the package directory at the same path")
     p.add_argument("--engine", choices=("map", "batched"), default="map",
                    help="map: the loop in q per run; batched: the runs as SIMD lanes of the "
                         "loop in chained coordinates (where the model has one)")
