@@ -302,7 +302,8 @@ def test_generate_into_the_current_directory_twice(tmp_path):
         res = cli("generate", "unicycle", "--out", ".", "--no-compile", cwd=tmp_path)
         assert res.returncode == 0, res.stderr
     assert (tmp_path / "unicycle" / "metadata.json").is_file()
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".unicycle.lock", "unicycle"]
+    # the lock is removed by its holder: nothing but the package is left (issue 17)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["unicycle"]
 
 
 def test_empty_directory_at_the_target_is_replaced(tmp_path):
