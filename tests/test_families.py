@@ -286,6 +286,6 @@ def test_generated_header_names_the_family_target():
     from codegen.backends.common import header
 
     assert header(codegen.load_model("trailers:2"), "#")[2] == (
-        "# Regenerate with: python cli.py generate trailers:2")
+        "# Regenerate with: python -m codegen generate trailers:2")
     assert header(codegen.load_model("unicycle"), "//")[2] == (
-        "// Regenerate with: python cli.py generate unicycle")
+        "// Regenerate with: python -m codegen generate unicycle")

@@ -66,3 +66,23 @@ def test_controller_state_saved_and_restored(shared_package):
         b.set_state({"x": [1.0]})
     with pytest.raises(ValueError, match="theta_hat must have 2 entries"):
         b.set_state({"theta_hat": [1.0]})
+
+
+def test_regenerate_line_works_outside_the_repository(tmp_path):
+    spec = tmp_path / "specs" / "myrobot.toml"
+    spec.parent.mkdir()
+    spec.write_text((REPO / "codegen" / "models" / "unicycle.toml").read_text()
+                    .replace('name = "unicycle"', 'name = "myrobot"'))
+    out = tmp_path / "out"
+    generate(str(spec), GenerateConfig(out=out))
+    line = (out / "myrobot" / "__init__.py").read_text().splitlines()[2]
+    assert line == f"# Regenerate with: python -m codegen generate {spec}"
+    cmd = line.split(": ", 1)[1].split()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    res = subprocess.run([sys.executable, *cmd[1:], "--out", str(elsewhere), "--no-compile",
+                          "--quiet"], cwd=elsewhere, capture_output=True, text=True,
+                         timeout=300, env={**__import__("os").environ,
+                                           "PYTHONPATH": str(REPO)})
+    assert res.returncode == 0, res.stderr
+    assert (elsewhere / "myrobot" / "metadata.json").is_file()
