@@ -72,8 +72,9 @@ def test_header_is_plain_c(unicycle_dir):
     for f in ("unicycle_controller.c", "unicycle_controller.h", "main.c"):
         src = (unicycle_dir / f).read_text()
         includes = set(re.findall(r'#include\s+[<"]([^>"]+)[>"]', src))
-        assert includes <= {"unicycle_controller.h", "math.h", "stdio.h", "stdlib.h",
-                            "string.h"}, (f, includes)
+        # tgmath.h only in a build that picks the type (-DUNICYCLE_REAL=float)
+        assert includes <= {"unicycle_controller.h", "math.h", "tgmath.h", "stdio.h",
+                            "stdlib.h", "string.h"}, (f, includes)
         assert "casadi/" not in src and "casadi.h" not in src
 
 

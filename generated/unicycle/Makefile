@@ -4,6 +4,7 @@
 # The standalone controller of unicycle as a static library, and the example program.
 #   make            -> libunicycle_controller.a and unicycle_example
 #   make CC=arm-none-eabi-gcc CFLAGS="-O2 -mcpu=cortex-m4"   (cross-compile the library)
+#   make CFLAGS="-O2 -DUNICYCLE_REAL=float -fsingle-precision-constant"   (single precision)
 CC ?= cc
 CFLAGS ?= -O2 -std=c99 -Wall -Wextra -pedantic
 AR ?= ar

@@ -11,21 +11,22 @@
 
 int main(int argc, char** argv) {
   unicycle_controller_t c;
-  double q[3], v[2], tau[2];
+  unicycle_real q[3], v[2], tau[2];
   int steps = argc > 1 ? atoi(argv[1]) : 10;
-  double dt = argc > 2 ? atof(argv[2]) : 1e-3;
+  unicycle_real dt = argc > 2 ? (unicycle_real)atof(argv[2]) : (unicycle_real)1e-3;
   int i, k, rc;
-  for (i = 0; i < 3; ++i) q[i] = argc > 3 + i ? atof(argv[3 + i]) : 0.5;
-  for (i = 0; i < 2; ++i) v[i] = argc > 3 + 3 + i ? atof(argv[3 + 3 + i]) : 0.1;
+  for (i = 0; i < 3; ++i) q[i] = argc > 3 + i ? (unicycle_real)atof(argv[3 + i]) : (unicycle_real)0.5;
+  for (i = 0; i < 2; ++i) v[i] = argc > 3 + 3 + i ? (unicycle_real)atof(argv[3 + 3 + i])
+                                           : (unicycle_real)0.1;
   unicycle_controller_init(&c);
   for (k = 0; k < steps; ++k) {
-    rc = unicycle_controller_step(&c, k * dt, q, v, dt, tau);
+    rc = unicycle_controller_step(&c, (unicycle_real)k * dt, q, v, dt, tau);
     if (rc != UNICYCLE_STEP_OK) {
       fprintf(stderr, "unicycle_controller_step failed at step %d: code %d\n", k, rc);
       return 1;
     }
     printf("%d", k);
-    for (i = 0; i < 2; ++i) printf(" %.17g", tau[i]);
+    for (i = 0; i < 2; ++i) printf(" %.17g", (double)tau[i]);
     printf("\n");
   }
   return 0;

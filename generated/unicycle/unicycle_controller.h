@@ -16,6 +16,14 @@ extern "C" {
 #define UNICYCLE_NTHETA 2
 #define UNICYCLE_NP 19
 
+/* The floating-point type of every value below: double unless the build says otherwise,
+ * e.g. cc -DUNICYCLE_REAL=float (single precision, for FPUs without double; the
+ * libm calls then follow the type: sinf, sqrtf, ...). */
+#ifndef UNICYCLE_REAL
+#define UNICYCLE_REAL double
+#endif
+typedef UNICYCLE_REAL unicycle_real;
+
 /* Indices of the runtime parameters in p: c->p[UNICYCLE_P_c] = 0.6; */
 enum {
   UNICYCLE_P_R = 0,
@@ -40,16 +48,16 @@ enum {
 };
 
 typedef struct {
-  double theta_hat[2];
-  double e_w[2];
-  double p[19];
+  unicycle_real theta_hat[2];
+  unicycle_real e_w[2];
+  unicycle_real p[19];
   /* filled by each accepted step (monitoring): chained coordinates, desired and sliding
    * variables, the kinematic Lyapunov term V2 (35), and 1.0 when tau was saturated */
-  double Z[3];
-  double u_d[2];
-  double s[2];
-  double V2;
-  double saturated;
+  unicycle_real Z[3];
+  unicycle_real u_d[2];
+  unicycle_real s[2];
+  unicycle_real V2;
+  unicycle_real saturated;
 } unicycle_controller_t;
 
 /* Default gains and known constants; each controller state at its start value. */
@@ -60,8 +68,8 @@ void unicycle_controller_init(unicycle_controller_t* c);
 #define UNICYCLE_P_GOAL_0 16 /* x */
 #define UNICYCLE_P_GOAL_1 17 /* y */
 #define UNICYCLE_P_GOAL_2 18 /* theta */
-void unicycle_controller_set_goal(unicycle_controller_t* c, double x, double y,
-                                   double heading);
+void unicycle_controller_set_goal(unicycle_controller_t* c, unicycle_real x,
+                                   unicycle_real y, unicycle_real heading);
 
 /* Return codes of unicycle_controller_step. On any code but OK, tau is not to be used
  * and theta_hat, e_w are unchanged (the next step starts from the same state). */
@@ -73,8 +81,9 @@ void unicycle_controller_set_goal(unicycle_controller_t* c, double x, double y,
 
 /* tau = law(t, q, v); then theta_hat and e_w advance by one Euler step of dt > 0.
  * Returns one of the codes above. */
-int unicycle_controller_step(unicycle_controller_t* c, double t, const double* q,
-                               const double* v, double dt, double* tau);
+int unicycle_controller_step(unicycle_controller_t* c, unicycle_real t,
+                               const unicycle_real* q, const unicycle_real* v,
+                               unicycle_real dt, unicycle_real* tau);
 
 #ifdef __cplusplus
 }
