@@ -57,10 +57,12 @@ def cmd_generate(args: argparse.Namespace) -> int:
     with _time_limit(args):
         g = generate(args.spec, GenerateConfig(
             out=Path(args.out), derive=DeriveOptions(chained=args.chained),
-            build=BuildOptions(compile=not args.no_compile)),
+            build=BuildOptions(compile=not args.no_compile, fmu=args.fmu)),
                      progress=_progress(args.quiet))
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in g.timings.items())
     print(f"wrote {g.path} ({'compiled' if g.compiled else 'not compiled'}; {stages})")
+    if args.fmu:
+        print(f"wrote {g.path / (g.path.name + '_controller.fmu')} (FMI 2.0 co-simulation)")
     return 0
 
 
@@ -265,6 +267,9 @@ def _add_model_verbs(sub) -> None:
     p.add_argument("--out", default="generated", help="output directory (default generated/)")
     p.add_argument("--no-compile", action="store_true",
                    help="skip the C compiler (serialized CasADi functions only)")
+    p.add_argument("--fmu", action="store_true",
+                   help="also write NAME/NAME_controller.fmu: the controller as an FMI 2.0 "
+                        "co-simulation FMU (needs a C compiler)")
     p.set_defaults(fn=cmd_generate)
 
     p = sub.add_parser("verify", help="run every property check and print the table")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 
 __all__ = ["c_comment", "c_string", "line_comment", "printable_ascii", "py_docstring_text",
-           "py_literal"]
+           "py_literal", "xml_attr", "xml_comment"]
 
 
 def printable_ascii(text: str) -> str:
@@ -78,3 +78,22 @@ def c_string(text: str) -> str:
             out.append(f"\\{b:03o}")
     out.append('"')
     return "".join(out)
+
+
+def xml_attr(text: str) -> str:
+    """The value of a double-quoted XML attribute (or element text): one printable-ASCII
+    line with ``& < > " '`` as character entities."""
+    body = printable_ascii(str(text))
+    for ch, ent in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"),
+                    ("'", "&apos;")):
+        body = body.replace(ch, ent)
+    return body
+
+
+def xml_comment(text: str) -> str:
+    """The body of an XML ``<!-- -->`` comment: one printable-ASCII line without ``--``
+    and not ending in ``-`` (either would end or break the comment)."""
+    body = printable_ascii(str(text))
+    while "--" in body:
+        body = body.replace("--", "- -")
+    return body + " " if body.endswith("-") else body

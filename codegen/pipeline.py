@@ -20,7 +20,14 @@ from codegen.backends.common import GENERATED_BY
 from codegen.backends.python import c_sources
 from codegen.backends.python.metadata import metadata
 from codegen.build import BuildOptions, check_target, compile_library, install
-from codegen.errors import OverBudget, ResourceError, TimeLimitError, hard_limit
+from codegen.build.fmu import build_fmu
+from codegen.errors import (
+    ArgumentError,
+    OverBudget,
+    ResourceError,
+    TimeLimitError,
+    hard_limit,
+)
 from codegen.laws import LawDesign, design_law
 from codegen.model.derive import Derivation, current_time_limit, derive, describe_size
 from codegen.numeric.closed_loop import chunked
@@ -129,6 +136,8 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
         spec = load_model(spec)
     target = Path(cfg.out) / spec.name
     check_target(target)  # before the work; again under the lock
+    if cfg.build.fmu:
+        check_fmu_options(cfg.build)
     opts = cfg.derive
     seconds = current_time_limit() if opts.time_limit is None else opts.time_limit
     t_end = time.monotonic() + seconds
@@ -141,7 +150,9 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     timings["law"] = time.perf_counter() - t1
     say("C code")
     t2 = time.perf_counter()
-    files, fns = render(d, law, cm, cfg.runtime.chunk)
+    inp = package_input(d, law, cm, cfg.runtime.chunk)
+    files, fns = render_all(inp), dict(inp.catalogue.functions)
+    fmu_files = fmu_sources(inp, files) if cfg.build.fmu else None
     timings["codegen"] = time.perf_counter() - t2
     compiled: list[bool] = []
 
@@ -159,10 +170,38 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
                 warnings.warn(f"{spec.name}: {err}; the package falls back to the "
                               "serialized CasADi functions (slower)", stacklevel=4)
             compiled.append(not err)
+        if fmu_files is not None:
+            say("FMU")
+            t4 = time.perf_counter()
+            build_fmu(cfg.build, f"{spec.name}_controller", fmu_files,
+                      tmp / f"{spec.name}_controller.fmu")
+            timings["fmu"] = time.perf_counter() - t4
 
     install(target, files, fill)
     timings["total"] = time.perf_counter() - t0
     return Generated(path=target, compiled=any(compiled), timings=timings)
+
+
+def check_fmu_options(build: BuildOptions) -> None:
+    """``fmu=True`` needs the C compiler: refused before any work when it is off or absent."""
+    from codegen.build.fmu import check_compiler, fmu_platform
+
+    if not build.compile:
+        raise ArgumentError("fmu", "the FMU is compiled C: it cannot be built with "
+                            "--no-compile (compile=False)")
+    check_compiler(build)
+    fmu_platform()
+
+
+def fmu_sources(inp: PackageInput, files: dict[str, str]) -> dict[str, str]:
+    """The files of the controller FMU: the standalone C controller and the FMU backend's
+    ``NAME_fmu.c`` and ``modelDescription.xml``."""
+    from codegen.backends import fmu
+
+    name = inp.name
+    out = {f: files[f] for f in (f"{name}_controller.c", f"{name}_controller.h")}
+    out.update(fmu.render(inp))
+    return out
 
 
 def law_stage(d: Derivation, seconds: float, remaining: float, kind: str = "paper"

@@ -57,7 +57,8 @@ def environment() -> jinja2.Environment:
                              trim_blocks=True, lstrip_blocks=True, autoescape=False)
     env.filters.update(py_literal=escape.py_literal, py_docstring_text=escape.py_docstring_text,
                        c_comment=escape.c_comment, c_string=escape.c_string,
-                       line_comment=escape.line_comment)
+                       line_comment=escape.line_comment, xml_attr=escape.xml_attr,
+                       xml_comment=escape.xml_comment)
     return env
 
 

@@ -11,12 +11,15 @@ from pathlib import Path
 
 @dataclass(frozen=True)
 class BuildOptions:
-    """How the package's C is compiled: ``compile=False`` ships only serialized functions."""
+    """How the package's C is compiled: ``compile=False`` ships only serialized functions;
+    ``fmu=True`` adds the controller as an FMI 2.0 co-simulation FMU
+    (``NAME_controller.fmu``, :mod:`codegen.build.fmu`), which needs the compiler."""
 
     compile: bool = True
     cc: str = "cc"
     cflags: tuple[str, ...] = ("-O3", "-fPIC")
     ldflags: tuple[str, ...] = ("-shared",)
+    fmu: bool = False
 
 
 def compile_library(cfg: BuildOptions, sources: list[Path], lib: Path) -> str | None:
