@@ -81,13 +81,18 @@ def c_string(text: str) -> str:
 
 
 def xml_attr(text: str) -> str:
-    """The value of a double-quoted XML attribute (or element text): one printable-ASCII
-    line with ``& < > " '`` as character entities."""
-    body = printable_ascii(str(text))
-    for ch, ent in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"),
-                    ("'", "&apos;")):
-        body = body.replace(ch, ent)
-    return body
+    """The value of a double-quoted XML attribute (or element text) of a UTF-8 document:
+    one line, ``& < > " '`` as character entities, and every character XML 1.0 cannot hold
+    or that would break the line (controls, surrogates) as a visible ``\\xNN``/``\\uNNNN``."""
+    out = []
+    for ch in str(text):
+        o = ord(ch)
+        if o < 0x20 or 0x7F <= o < 0xA0 or 0xD800 <= o <= 0xDFFF or o in (0xFFFE, 0xFFFF):
+            out.append(printable_ascii(ch))
+        else:
+            out.append({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;",
+                        "'": "&apos;"}.get(ch, ch))
+    return "".join(out)
 
 
 def xml_comment(text: str) -> str:

@@ -56,17 +56,17 @@ def build_fmu(cfg: BuildOptions, model: str, sources: Mapping[str, str], out: Pa
     with tempfile.TemporaryDirectory(prefix="nhcodegen-fmu-") as tmp:
         work = Path(tmp)
         for rel, text in sources.items():
-            (work / rel).write_text(text)
+            (work / rel).write_text(text, encoding="utf-8")
         c_files = sorted(rel for rel in sources if rel.endswith(".c"))
         cmd = [cc, *FMU_CFLAGS, "-shared", "-o", lib, *c_files, "-lm"]
         res = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
         if res.returncode != 0:
             raise GenerationError("--fmu", f"{' '.join(cmd)} failed: {res.stderr.strip()[:400]}")
-        entries = {"modelDescription.xml": sources["modelDescription.xml"].encode(),
+        entries = {"modelDescription.xml": sources["modelDescription.xml"].encode("utf-8"),
                    f"binaries/{folder}/{lib}": (work / lib).read_bytes()}
         for rel in sorted(sources):
             if rel.endswith((".c", ".h")):
-                entries[f"sources/{rel}"] = sources[rel].encode()
+                entries[f"sources/{rel}"] = sources[rel].encode("utf-8")
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(entries):
             info = zipfile.ZipInfo(name, date_time=_DATE)
