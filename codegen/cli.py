@@ -193,7 +193,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"goal {args.goal}: target q = {np.round(target, 6).tolist()}, final "
               f"|q - target| = {np.linalg.norm(err):.4g}")
     if args.out:
-        print(f"wrote {save_result(res, args.out)}")
+        saved = save_result(res, args.out, pkg.metadata, seed=args.seed, dt=args.dt,
+                            disturbance=dist, goal=goal)
+        print(f"wrote {saved}")
     if args.plot:
         from codegen.tools.figures import write_figures
 
@@ -203,14 +205,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             base = dict(pv)
             ablation = {"paper law": res}
             ablation["adaptation off"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
-                                                      disturbance="paper",
+                                                      disturbance=dist,
                                                       p={**base, "adapt_scale": 0.0},
                                                       sampled=args.sampled)
             ablation["no sliding term"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
-                                                       disturbance="paper",
+                                                       disturbance=dist,
                                                        p={**base, "sliding_scale": 0.0},
                                                        sampled=args.sampled)
-        files = write_figures(res, pkg.metadata, args.plot, ablation=ablation)
+        files = write_figures(res, pkg.metadata, args.plot, ablation=ablation,
+                              disturbance=dist is not None)
         print(f"wrote {len(files)} figures to {args.plot}: "
               + ", ".join(f.name for f in files))
     return 0
@@ -218,24 +221,32 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from codegen.tools.simulate import ensure_package
-    from codegen.tools.sweep import check_arguments, check_output, sweep
+    from codegen.tools.sweep import SweepInterrupted, check_arguments, check_output, sweep
 
     check_arguments(args.runs, T=args.T, dt=args.dt, seed=args.seed, workers=args.workers)
     if args.out:
         check_output(args.out)
+    pv = _parse_p(args.p)  # NAME=VALUE here, the names once the package is known
     with _time_limit(args):
         pkg_dir = ensure_package(args.target, out=args.gen_dir,
                                  progress=_progress(args.quiet))
-    if args.scheduler:
-        from codegen.tools.distributed import cluster_executor
+    kw = {"T": args.T, "dt": args.dt, "seed": args.seed, "engine": args.engine,
+          "p": pv or None, "progress": not args.quiet}
+    try:
+        if args.scheduler:
+            from codegen.tools.distributed import cluster_executor
 
-        with cluster_executor(args.scheduler) as (executor, nthreads):
-            res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
-                        workers=args.workers or nthreads, engine=args.engine,
-                        executor=executor)
-    else:
-        res = sweep(pkg_dir, args.runs, T=args.T, dt=args.dt, seed=args.seed,
-                    workers=args.workers, engine=args.engine)
+            with cluster_executor(args.scheduler) as (executor, nthreads):
+                res = sweep(pkg_dir, args.runs, workers=args.workers or nthreads,
+                            executor=executor, **kw)
+        else:
+            res = sweep(pkg_dir, args.runs, workers=args.workers, **kw)
+    except SweepInterrupted as exc:  # Ctrl-C: the finished runs, then exit 130
+        part = exc.result
+        wrote = f"; wrote {part.save(args.out)}" if args.out else ""
+        print(f"interrupted: {len(part.diverged)} of {args.runs} runs finished{wrote}",
+              file=sys.stderr)
+        return 130
     print(res.summary())
     if args.out:
         print(f"wrote {res.save(args.out)}")
@@ -317,9 +328,11 @@ def _add_run_verbs(sub) -> None:
                        "and parameter errors, on all cores", epilog=TARGET_RULES)
     p.add_argument("target", metavar="NAME|SPEC|DIR", help=target_help)
     p.add_argument("--runs", type=int, default=1000)
-    p.add_argument("--T", type=float, default=30.0)
+    p.add_argument("--T", type=float, default=None, help="horizon in s (spec default)")
     p.add_argument("--dt", type=float, default=None, help="RK4 step in s (spec default)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--p", action="append", metavar="NAME=VALUE",
+                   help="override a runtime parameter of every run (repeat the flag for more)")
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run on a Dask cluster (pip install '.[dask]'); every worker must "
@@ -327,9 +340,11 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--engine", choices=("map", "batched"), default="map",
                    help="map: the loop in q per run; batched: the runs as SIMD lanes of the "
                         "loop in chained coordinates (where the model has one)")
-    p.add_argument("--out", metavar="FILE.json")
+    p.add_argument("--out", metavar="FILE.json",
+                   help="write the settings and every run (seed, q0, theta, outcome, "
+                        "theta_hat at T); Ctrl-C writes the finished runs")
     p.add_argument("--gen-dir", default="generated")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     _add_time_limit(p)
     p.set_defaults(fn=cmd_sweep)
 

@@ -216,7 +216,7 @@ def test_plant_drives_scipy_like_integration_to_the_compiled_loop(pkg):
         tau = ctl.step(k * 1e-3, q, v, 1e-3)
         h = 1e-3
 
-        def f(qq, vv):
+        def f(qq, vv, tau=tau):
             return plant.rhs(qq, vv, tau)
 
         k1 = f(q, v)

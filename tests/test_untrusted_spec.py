@@ -111,7 +111,7 @@ def test_hostile_text_leaves_every_header_one_comment_line(hostile_package):
         mark = "#" if f.suffix == ".py" else "//"
         assert all(ln.startswith(mark) for ln in lines[:3]), f.name
         assert lines[1].startswith(f"{mark} from model spec evil")
-        assert lines[3].startswith(('"""', "/*", "#include", "// ", "#ifndef")), f.name
+        assert lines[3].startswith(('"""', "/*", "#include", "// ", "#ifndef", "#ifdef ")), f.name
 
 
 def test_hostile_text_c_compiles_with_werror(hostile_package, tmp_path):

@@ -33,6 +33,7 @@ from codegen.spec.schema import (
     UnknownParam,
 )
 from codegen.spec.tree import TreeReader, finite_float
+from codegen.spec.units import default_units, read_units
 from codegen.symbolic.simplify import simp
 
 __all__ = [
@@ -239,6 +240,7 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     qdot = tuple(sp.Symbol(f"{nm}_dot", real=True) for nm in decl.q)
     angles = tuple(s for s in q if s.name in decl.angles)
     planar = _read_planar(rd, data, q, angles)
+    coordinate_units, input_units = _read_units(rd, data, decl)
     unknown = _read_unknown(rd, decl.unknown)
     known = _read_known(rd, decl.known)
 
@@ -258,7 +260,7 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
         name=name, source=source, sha256=sha256, summary=summary, q=q, angles=angles,
         qdot=qdot, inputs=tuple(decl.inputs), unknown=unknown, known=known, M=M, C=C,
         G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation,
-        planar=planar)
+        planar=planar, coordinate_units=coordinate_units, input_units=input_units)
 
 
 def _read_header(rd: TreeReader, data: dict) -> tuple[str, str]:
@@ -327,7 +329,20 @@ def _read_declarations(rd: TreeReader, data: dict) -> _Declared:
     return _Declared(qnames, anames, inputs, unknown_t, known_t)
 
 
-_COORDINATE_KEYS = ("q", "angles", "position", "headings")
+_COORDINATE_KEYS = ("q", "angles", "position", "headings", "units")
+_INPUT_KEYS = ("names", "units")
+
+
+def _read_units(rd: TreeReader, data: dict,
+                decl: _Declared) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``[coordinates] units`` and ``[inputs] units`` (labels; SI where not declared)."""
+    inputs = rd.table(data, "inputs")
+    for k in inputs:
+        if k not in _INPUT_KEYS:
+            raise rd.fail(f"inputs.{k}", f"unknown key ({', '.join(_INPUT_KEYS)})")
+    q_default, in_default = default_units(decl.q, decl.angles, len(decl.inputs))
+    return (read_units(rd, rd.table(data, "coordinates"), "coordinates", decl.q, q_default),
+            read_units(rd, inputs, "inputs", decl.inputs, in_default))
 
 
 def _read_planar(rd: TreeReader, data: dict, q: tuple[sp.Symbol, ...],

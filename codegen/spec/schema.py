@@ -166,6 +166,10 @@ class ModelSpec:
     controller: ControllerSpec
     simulation: SimulationSpec
     planar: Planar | None = None
+    #: units of q and of τ, one per name (``[coordinates] units``, ``[inputs] units``; SI
+    #: defaults filled in by the reader, see :mod:`codegen.spec.units`); empty: the defaults
+    coordinate_units: tuple[str, ...] = ()
+    input_units: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -184,6 +188,16 @@ class ModelSpec:
             return self.S.cols
         assert self.J is not None
         return self.n - self.J.rows
+
+    @property
+    def units(self) -> dict[str, list[str]]:
+        """Units of the coordinates and of the inputs (the SI defaults where none given)."""
+        from codegen.spec.units import default_units
+
+        q_def, in_def = default_units([s.name for s in self.q],
+                                      [s.name for s in self.angles], self.r)
+        return {"coordinates": list(self.coordinate_units or q_def),
+                "inputs": list(self.input_units or in_def)}
 
     @property
     def theta_physical(self) -> tuple[sp.Symbol, ...]:

@@ -15,8 +15,10 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -64,11 +66,31 @@ def _ptr(a: np.ndarray) -> object:
     return a.ctypes.data_as(_DOUBLES)
 
 
-def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float
+def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float,
+                      p: Any = None, *, stop: Callable[[], bool] | None = None
                       ) -> np.ndarray:
-    """The runs ``(q0, theta, seed)`` as lanes of one batched loop; the columns of
-    :func:`codegen.tools.sweep.run_group` (|Z(T)|, max |τ|, V(0), V(T), diverged,
-    unphysical)."""
+    """The runs ``(q0, theta, seed)`` as lanes of one batched loop.
+
+    Parameters
+    ----------
+    pkg : module
+        The generated package (it must ship ``NAME_batch.c``, see :func:`library`).
+    cases : list of tuple
+        ``(q0, theta, disturbance seed)`` per run.
+    T, dt : float
+        Horizon and step.
+    p : dict or array, optional
+        Runtime parameters of every run, as ``pkg.params(p)`` takes them.
+    stop : callable, optional
+        Asked before each chunk; when it returns True the group stops with
+        :class:`codegen.tools.sweep.Cancelled`.
+
+    Returns
+    -------
+    numpy.ndarray
+        One row per run, the columns of :func:`codegen.tools.sweep.run_group`: |Z(T)|,
+        max |τ|, V(0), V(T), diverged, unphysical, then θ̂(T).
+    """
     fn, _ = library(pkg)
     rt = pkg._runtime
     R = len(cases)
@@ -77,7 +99,7 @@ def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float
     K = pkg.metadata["chunk"]
     N = int(round(T / dt))
     nchunks = -(-N // K)
-    pv = pkg.params()
+    pv = pkg.params(p)
     m = int(rt.port("sim_chunk", "w")["rows"])
     nv = rt.N_V
     x = np.ascontiguousarray(np.array(
@@ -94,6 +116,10 @@ def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float
     th_min = x[th].copy()
     V0 = None
     for c in range(nchunks):
+        if stop is not None and stop():
+            from codegen.tools.sweep import Cancelled
+
+            raise Cancelled
         valid = min(K, N - c * K)
         t_c = np.ascontiguousarray(tk[c * K:(c + 1) * K])
         w_c = np.ascontiguousarray(W[c * K:(c + 1) * K])
@@ -115,8 +141,9 @@ def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float
     positive = np.array(pkg.metadata.get("theta_positive", [False] * pt), dtype=bool)
     unphysical = (th_min[positive] < 0).any(axis=0) if pt else np.zeros(R, dtype=bool)
     out = np.column_stack([np.linalg.norm(y_end[yb["Z"]], axis=0), max_tau, V0,
-                           y_end[v_col], bad.astype(float), unphysical.astype(float)])
+                           y_end[v_col], bad.astype(float), unphysical.astype(float), x[th].T])
     out[bad, :4] = np.nan
+    out[bad, 6:] = np.nan
     return out
 
 

@@ -6,7 +6,9 @@ import csv
 import importlib.util
 import json
 import os
+import shutil
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -27,7 +29,8 @@ TARGET_RULES = (
     "file shadows it either). A "
     "spec is run from OUT/NAME (--gen-dir, default generated/), reused only when its "
     "metadata.json has the spec's sha256 and this generator's version and its compiled "
-    "library reports the same sha256; otherwise the package is regenerated first."
+    "library reports the same sha256 (or, with no C compiler on PATH, when it has no "
+    "compiled library: a warning line says so); otherwise the package is regenerated first."
 )
 
 
@@ -83,7 +86,11 @@ def import_package(path: str | Path, expected_sha256: str | None = None) -> Modu
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
     try:
-        spec.loader.exec_module(mod)
+        with warnings.catch_warnings():
+            if path in _SAID_SERIALIZED:  # ensure_package said so, in one line
+                warnings.filterwarnings("ignore", message=r".*no compiled library",
+                                        category=UserWarning)
+            spec.loader.exec_module(mod)
     except BaseException:
         if cached is not None:
             sys.modules[modname] = cached
@@ -135,8 +142,14 @@ def library_sha256(pkg: str | Path, name: str) -> str | None:
 def ensure_package(target: str | Path, out: str | Path = "generated",
                    progress: Callable[[str], None] | None = None) -> Path:
     """The package directory for TARGET by :data:`TARGET_RULES`: an existing package as it
-    is; for a spec its package in OUT/NAME, regenerated unless it is up to date."""
-    from codegen.pipeline import GENERATED_BY, GenerateConfig, generate
+    is; for a spec its package in OUT/NAME, regenerated unless it is up to date.
+
+    Without a C compiler (:func:`c_compiler`) a package of the same spec and generator
+    that has no compiled library is up to date (a regeneration could not compile it
+    either), and one without a matching library is regenerated with serialized functions
+    only; either way one warning line goes to stderr, once per process and package.
+    """
+    from codegen.pipeline import GENERATED_BY, BuildOptions, GenerateConfig, generate
     from codegen.spec.families import is_family_target
     from codegen.spec.reader import MODELS_DIR, load_model
 
@@ -158,15 +171,51 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
         spec_file = p if p.exists() else str(target)
     spec = load_model(spec_file)
     pkg = Path(out) / spec.name
+    cc = c_compiler()
     if is_package_dir(pkg):
         try:
             meta = read_metadata(pkg)
         except SpecError:
             meta = {}
-        if (meta.get("spec_sha256") == spec.sha256 and meta.get("generator") == GENERATED_BY
-                and library_sha256(pkg, spec.name) == spec.sha256):
-            return pkg
-    return generate(spec, GenerateConfig(out=Path(out)), progress=progress).path
+        if meta.get("spec_sha256") == spec.sha256 and meta.get("generator") == GENERATED_BY:
+            if library_sha256(pkg, spec.name) == spec.sha256:
+                return pkg
+            if cc is None and not (pkg / f"{spec.name}_functions.so").exists():
+                # nothing to compile it with: regenerating would give the same package
+                _warn_serialized(pkg, "using the serialized package")
+                return pkg
+    if cc is None:
+        _warn_serialized(pkg, "generating the serialized package")
+        cfg = GenerateConfig(out=Path(out), build=BuildOptions(compile=False))
+    else:
+        cfg = GenerateConfig(out=Path(out))
+    return generate(spec, cfg, progress=progress).path
+
+
+def c_compiler() -> str | None:
+    """The C compiler a package is built with (``BuildOptions().cc`` on PATH), or None."""
+    from codegen.build import BuildOptions
+
+    return shutil.which(BuildOptions().cc)
+
+
+#: packages already named by :func:`_warn_serialized` in this process (resolved paths)
+_SAID_SERIALIZED: set[Path] = set()
+
+
+def _warn_serialized(pkg: Path, what: str) -> None:
+    """One line on stderr, once per process and package: no compiler, serialized functions.
+
+    The package's own import warning (no compiled library) is then not repeated (see
+    :func:`import_package`)."""
+    key = Path(pkg).resolve()
+    if key in _SAID_SERIALIZED:
+        return
+    _SAID_SERIALIZED.add(key)
+    from codegen.build import BuildOptions
+
+    print(f"warning: no C compiler ({BuildOptions().cc!r} not on PATH): {what} {pkg} "
+          "(slower)", file=sys.stderr, flush=True)
 
 
 def unphysical_estimates(theta_hat: np.ndarray, meta: dict, t: np.ndarray | None = None
@@ -209,45 +258,248 @@ def summary(res: dict, meta: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-def save_result(res: dict, path: str | Path) -> Path:
-    """Write a result as .npz (all arrays) or .csv (one row per sample)."""
+#: the ``format`` entry of the metadata of a saved result (:func:`save_result`)
+RESULT_FORMAT = "nhcodegen-result/1"
+
+#: the package metadata list that names the components of a block (else its state_layout)
+_COMPONENT_NAMES = {"q": "coordinates", "v": "velocities", "tau": "inputs",
+                    "theta_hat": "theta_names"}
+
+
+def _components(block: str, width: int, meta: dict) -> list[str]:
+    """Names of the ``width`` components of a result block, from the package metadata."""
+    names = meta.get(_COMPONENT_NAMES.get(block, ""))
+    if not names:
+        layout = meta.get("state_layout", {})
+        names = next((b["names"] for part in ("x", "y", "x_z") for b in layout.get(part, [])
+                      if b.get("name") == block), None)
+    if not names or len(names) != width:
+        names = [str(i + 1) for i in range(width)]
+    return [str(nm) for nm in names]
+
+
+def result_columns(res: dict, meta: dict | None = None) -> list[tuple[str, str, int | None]]:
+    """The columns of a saved result: ``(column name, block, index)``, index None for a
+    1-D block (t, V).
+
+    A 1-D block is one column of its own name; a 2-D block one column per component,
+    ``BLOCK.COMPONENT``, the component named by the package metadata: ``q.x``, ``v.v1``,
+    ``tau.tau1``, ``theta_hat.m0``, ``Z.z1``, ``u.u1``, ``e_w.e_w1`` (``q.1``, ... without
+    metadata).
+
+    Parameters
+    ----------
+    res : dict
+        A result of the generated package's ``simulate`` (the keys of ``RESULT_KEYS``).
+    meta : dict, optional
+        The package's ``metadata.json``.
+
+    Returns
+    -------
+    list of tuple
+        In the order ``RESULT_KEYS``, components in their order.
+    """
+    cols: list[tuple[str, str, int | None]] = []
+    for k in RESULT_KEYS:
+        a = np.asarray(res[k])
+        if a.ndim == 1:
+            cols.append((k, k, None))
+        else:
+            cols += [(f"{k}.{nm}", k, i)
+                     for i, nm in enumerate(_components(k, a.shape[1], meta or {}))]
+    return cols
+
+
+def _disturbance_record(disturbance: object, sim: dict) -> dict:
+    """How τ_d3 was made: ``paper`` (with amplitude and hold), ``none`` or ``given``."""
+    if disturbance is None or (isinstance(disturbance, str) and disturbance == "none"):
+        return {"disturbance": "none"}
+    if isinstance(disturbance, str) and disturbance == "paper":
+        return {"disturbance": "paper", "disturbance_amplitude": sim.get("disturbance"),
+                "disturbance_hold": sim.get("hold")}
+    return {"disturbance": "given"}
+
+
+def result_metadata(res: dict, meta: dict | None = None, *, seed: int | None = None,
+                    dt: float | None = None, disturbance: object = "paper",
+                    goal: dict | None = None) -> dict:
+    """What :func:`save_result` records next to the arrays (JSON-serializable).
+
+    Parameters
+    ----------
+    res : dict
+        A result of the package's ``simulate`` (its ``p``, ``theta``, ``sampled`` and, when
+        present, ``theta_base`` are recorded).
+    meta : dict, optional
+        The package's ``metadata.json`` (model name, spec sha256, generator, names,
+        units, the default seed).
+    seed, dt : optional
+        What the run used; None: the spec's default seed, and dt = t[1] - t[0].
+    disturbance : optional
+        What ``simulate`` was given: ``"paper"``, None (no disturbance), or anything else
+        (recorded as ``"given"``).
+    goal : dict, optional
+        The goal pose of the run.
+
+    Returns
+    -------
+    dict
+        ``format``, ``model``, ``spec_sha256``, ``generator``, ``T``, ``dt``, ``steps``,
+        ``seed``, ``disturbance`` (+ ``disturbance_amplitude``, ``disturbance_hold``),
+        ``sampled``, ``p`` (name → value used), ``goal``, ``theta_true`` (physical name →
+        value), ``theta_base`` (base name → value, when known), ``units`` (column name →
+        unit, for the columns whose unit is declared) and ``columns``.
+    """
+    meta = meta or {}
+    sim = meta.get("simulation", {})
+    t = np.asarray(res["t"], dtype=float)
+    cols = result_columns(res, meta)
+    units = {"t": "s"}
+    declared = meta.get("units", {})
+    for block, part in (("q", "coordinates"), ("tau", "inputs")):
+        per = dict(zip(_components(block, np.asarray(res[block]).shape[1], meta),
+                       declared.get(part, []), strict=False))
+        units.update({c: per[c.split(".", 1)[1]] for c, b, _ in cols
+                      if b == block and c.split(".", 1)[1] in per})
+
+    def named(key: str, values: object) -> dict:
+        names = meta.get(key) or []
+        vals = [float(x) for x in np.asarray(values, dtype=float).ravel()]
+        return dict(zip(names, vals, strict=False)) if len(names) == len(vals) else \
+            {str(i + 1): v for i, v in enumerate(vals)}
+
+    out = {
+        "format": RESULT_FORMAT, "model": meta.get("name"),
+        "spec_sha256": meta.get("spec_sha256"), "generator": meta.get("generator"),
+        "T": float(t[-1]), "dt": float(dt if dt is not None else t[1] - t[0]),
+        "steps": len(t) - 1, "seed": int(seed if seed is not None else sim.get("seed", 0)),
+        **_disturbance_record(disturbance, sim),
+        "sampled": bool(res.get("sampled", False)),
+        "p": named("p_names", res["p"]) if "p" in res else {},
+        "goal": {k: float(v) for k, v in goal.items()} if goal else None,
+        "theta_true": named("physical_names", res["theta"]) if "theta" in res else {},
+    }
+    if res.get("theta_base") is not None:
+        out["theta_base"] = named("theta_names", res["theta_base"])
+    out["units"] = units
+    out["columns"] = [c for c, _, _ in cols]
+    return out
+
+
+def _csv_header(rec: dict) -> list[str]:
+    """The ``#`` comment lines of a CSV result: readable lines, then the full JSON."""
+    dist = rec["disturbance"]
+    if dist == "paper":
+        dist = (f"paper (uniform in +-{rec['disturbance_amplitude']}, held "
+                f"{rec['disturbance_hold']} s)")
+    lines = [f"# nhcodegen simulate: model={rec['model']}, spec_sha256={rec['spec_sha256']}, "
+             f"generator={rec['generator']}, T={rec['T']:g}, dt={rec['dt']:g}, "
+             f"seed={rec['seed']}, disturbance={dist}, sampled={rec['sampled']}",
+             "# p: " + " ".join(f"{k}={v!r}" for k, v in rec["p"].items())]
+    if rec.get("goal"):
+        lines.append("# goal: " + " ".join(f"{k}={v!r}" for k, v in rec["goal"].items()))
+    lines.append("# units: " + " ".join(f"{k}={v}" for k, v in rec["units"].items()))
+    lines.append("# meta: " + json.dumps(rec, ensure_ascii=True))
+    return lines
+
+
+def save_result(res: dict, path: str | Path, meta: dict | None = None, *,
+                seed: int | None = None, dt: float | None = None,
+                disturbance: object = "paper", goal: dict | None = None) -> Path:
+    """Write a result as .npz or .csv, the components named, with the run's metadata.
+
+    Columns (and npz arrays) are named by :func:`result_columns` (``t``, ``q.x``, ...,
+    ``V``); the metadata is :func:`result_metadata`. A ``.npz`` holds one 1-D array per
+    column and ``meta``, the metadata as a JSON string (loads without ``allow_pickle``).
+    A ``.csv`` starts with the row of column names, then ``#`` comment lines (model,
+    spec sha256, T, dt, seed, disturbance; p; the goal; units; ``# meta: {JSON}``), then
+    one row per sample, every number as ``repr(float)`` (read back exactly). Readers
+    that skip ``#`` lines read it: ``numpy.genfromtxt(path, delimiter=",", names=True,
+    deletechars="")`` (without ``deletechars`` numpy drops the dots from the names),
+    ``pandas.read_csv(path, comment="#")``.
+
+    Parameters
+    ----------
+    res : dict
+        A result of the package's ``simulate``.
+    path : str or Path
+        Ends in ``.npz`` or ``.csv``; its directory is created.
+    meta : dict, optional
+        The package's ``metadata.json`` (names, units, provenance).
+    seed, dt, disturbance, goal : optional
+        What the run used (see :func:`result_metadata`).
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    SpecError
+        ``path`` does not end in .npz or .csv.
+    """
     path = Path(path)
+    if path.suffix not in (".npz", ".csv"):
+        raise SpecError(str(path), "--out", "must end in .npz or .csv")
+    rec = result_metadata(res, meta, seed=seed, dt=dt, disturbance=disturbance, goal=goal)
+    cols = result_columns(res, meta)
+    arrays = [np.asarray(res[b], dtype=float) if i is None else
+              np.asarray(res[b], dtype=float)[:, i] for _, b, i in cols]
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".npz":
-        np.savez(path, **{k: np.asarray(res[k]) for k in RESULT_KEYS})
+        np.savez(path, meta=np.array(json.dumps(rec, ensure_ascii=True)),
+                 **{c: a for (c, _, _), a in zip(cols, arrays, strict=True)})
         return path
-    if path.suffix == ".csv":
-        cols, data = [], []
-        for k in RESULT_KEYS:
-            a = np.asarray(res[k])
-            a = a.reshape(len(a), -1)
-            if a.shape[1] == 1:
-                cols.append(k)
-            else:
-                cols += [f"{k}{i + 1}" for i in range(a.shape[1])]
-            data.append(a)
-        table = np.hstack(data)
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            for row in table:
-                w.writerow([repr(float(x)) for x in row])
-        return path
-    raise SpecError(str(path), "--out", "must end in .npz or .csv")
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow([c for c, _, _ in cols])
+        fh.write("\n".join(_csv_header(rec)) + "\n")
+        for row in np.column_stack(arrays):
+            w.writerow([repr(float(x)) for x in row])
+    return path
+
+
+def _blocks(columns: list[str], data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Named columns back to the result's blocks (``q.x``, ``q.y`` → ``q`` of 2 columns)."""
+    out: dict[str, np.ndarray] = {}
+    for block in dict.fromkeys(c.split(".", 1)[0] for c in columns):
+        parts = [c for c in columns if c.split(".", 1)[0] == block]
+        out[block] = data[block] if parts == [block] else \
+            np.column_stack([data[c] for c in parts])
+    return out
 
 
 def load_result(path: str | Path) -> dict:
-    """Read back what :func:`save_result` wrote."""
+    """Read back what :func:`save_result` wrote.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.npz`` or ``.csv`` written by :func:`save_result`.
+
+    Returns
+    -------
+    dict
+        The blocks of the result (``t``, ``q`` of shape (N + 1, n), ..., ``V``) as float
+        arrays, and ``meta``, the dict of :func:`result_metadata`.
+    """
     path = Path(path)
     if path.suffix == ".npz":
         with np.load(path) as z:
-            return {k: z[k] for k in z.files}
-    with open(path) as fh:
-        rows = list(csv.reader(fh))
-    head, body = rows[0], np.array(rows[1:], dtype=float)
-    out: dict = {}
-    for k in RESULT_KEYS:
-        idx = [i for i, c in enumerate(head) if c == k or (c.startswith(k) and
-                                                             c[len(k):].isdigit())]
-        out[k] = body[:, idx[0]] if len(idx) == 1 and head[idx[0]] == k else body[:, idx]
-    return out
+            if "meta" not in z.files:  # written before the columns were named
+                return {k: z[k] for k in z.files}
+            rec = json.loads(str(z["meta"][()]))
+            data = {c: z[c] for c in rec["columns"]}
+        return {**_blocks(rec["columns"], data), "meta": rec}
+    with open(path, encoding="utf-8", newline="") as fh:
+        lines = fh.read().splitlines()
+    # the comment lines first: csv.reader could take a quote in them for a quoted field
+    meta_line = next((ln for ln in lines if ln.startswith("# meta: ")), None)
+    rows = [r for r in csv.reader(ln for ln in lines if not ln.startswith("#")) if r]
+    if meta_line is None or not rows:
+        raise SpecError(str(path), "", "not a result written by save_result (no '# meta:' line)")
+    rec = json.loads(meta_line[len("# meta: "):])
+    body = np.array(rows[1:], dtype=float).reshape(len(rows) - 1, len(rows[0]))
+    data = {c: body[:, j] for j, c in enumerate(rows[0])}
+    return {**_blocks(rows[0], data), "meta": rec}

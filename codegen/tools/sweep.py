@@ -5,6 +5,11 @@ evaluates the compiled 1000-step chunk of every run, so the per-run work left in
 a few numpy reductions per chunk. Groups are tasks for a ``concurrent.futures.Executor``:
 by default a thread pool with one thread per core (CasADi releases the GIL while it
 evaluates), or any executor the caller hands in (processes, dask, ray, mpi4py.futures).
+
+``progress`` reports the finished runs as the groups complete (a tqdm bar on stderr in the
+CLI); Ctrl-C cancels the groups not yet started, stops the running ones of the thread pool
+at their next chunk, and raises :class:`SweepInterrupted` carrying the finished runs. The
+JSON that :meth:`SweepResult.save` writes is described in :mod:`codegen.tools.sweep_io`.
 """
 
 from __future__ import annotations
@@ -15,10 +20,13 @@ import numbers
 import os
 import tempfile
 import time
-from concurrent.futures import Executor, ThreadPoolExecutor
+import uuid
+from collections.abc import Callable, Mapping
+from concurrent.futures import Executor, Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +35,22 @@ from codegen.tools.simulate import PROJECTION_HINT
 
 _CACHE: dict = {}
 MAX_STEPS = 10**9  #: steps of one run at most (T / dt)
+#: sweeps interrupted in this process: their groups still running stop at the next chunk
+_CANCELLED: set[str] = set()
+
+
+class Cancelled(Exception):
+    """A group stopped between two chunks because its sweep was interrupted."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`sweep`: ``result`` is a :class:`SweepResult` of the runs that
+    finished (``interrupted=True``, ``index`` their run numbers)."""
+
+    def __init__(self, result: SweepResult) -> None:
+        super().__init__(f"interrupted: {len(result.diverged)} of {result.meta.get('runs')} "
+                         "runs finished")
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -44,14 +68,29 @@ class SweepResult:
     meta: dict = field(default_factory=dict)
     #: runs where an estimate that must be positive (a mass, an inertia) went below zero
     unphysical: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    #: θ̂(T) per run (one row each, NaN where the run diverged)
+    theta_hat_end: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    #: the run numbers of the rows (0 … runs − 1; fewer when interrupted)
+    index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    #: each run's initial configuration, true θ and disturbance seed (see draw_cases)
+    q0: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    theta: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    run_seed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    #: True when Ctrl-C stopped the sweep: the rows are the runs that finished
+    interrupted: bool = False
 
     def summary(self) -> str:
         """One line: runs, throughput, divergences and the outcome of the finished runs."""
         ok = ~self.diverged
-        head = (f"{len(self.diverged)} runs in {self.seconds:.2f} s "
+        runs = len(self.diverged)
+        done = (f"{runs} of {self.meta.get('runs')} runs (interrupted)" if self.interrupted
+                else f"{runs} runs")
+        head = (f"{done} in {self.seconds:.2f} s "
                 f"({self.runs_per_second:.1f} runs/s, {self.workers} workers); diverged: "
                 f"{int(self.diverged.sum())}")
-        if not ok.any():
+        if not runs:
+            text = head
+        elif not ok.any():
             text = head + " (every run)"
         else:
             text = (head + f"; |Z(T)| median {np.median(self.final_Z_norm[ok]):.3g}"
@@ -63,19 +102,16 @@ class SweepResult:
         return text
 
     def to_json(self) -> dict:
-        """The numbers :meth:`save` writes (NaN, the diverged runs, as ``null``)."""
-        return {
-            "runs": len(self.diverged), "T": self.meta.get("T"), "dt": self.meta.get("dt"),
-            "seed": self.meta.get("seed"), "seconds": self.seconds,
-            "runs_per_second": self.runs_per_second, "workers": self.workers,
-            "diverged": int(self.diverged.sum()),
-            "final_Z_norm": [None if x != x else x for x in self.final_Z_norm.tolist()],
-        }
+        """The document :meth:`save` writes: the sweep's settings, the summary and every
+        run (NaN, the diverged runs, as ``null``); see :mod:`codegen.tools.sweep_io`."""
+        from codegen.tools.sweep_io import result_json
+
+        return result_json(self)
 
     def save(self, path: str | Path) -> Path:
         """Write :meth:`to_json` to ``path`` (a .json file, see :func:`check_output`)."""
         path = check_output(path)
-        path.write_text(json.dumps(self.to_json(), indent=2))
+        path.write_text(json.dumps(self.to_json(), indent=1, allow_nan=False))
         return path
 
 
@@ -138,11 +174,12 @@ def check_horizon(T: float | None, dt: float | None, *, max_steps: int = MAX_STE
                             f"{max_steps:.3g}: shorten T or lengthen dt")
 
 
-def check_arguments(runs: int, *, T: float, dt: float, seed: int = 0,
+def check_arguments(runs: int, *, T: float | None, dt: float | None, seed: int = 0,
                     workers: int | None = None, batch: int | None = None,
                     q_spread: float = 0.5, theta_spread: float = 0.5) -> None:
     """The argument checks of :func:`sweep`, callable before the package exists (the CLI
-    runs them before generating). Raises :class:`~codegen.errors.ArgumentError` naming the
+    runs them before generating). ``T`` or ``dt`` None (the spec's, not known yet) skips
+    the checks that need it. Raises :class:`~codegen.errors.ArgumentError` naming the
     argument."""
     _positive_int("runs", runs)
     check_horizon(T, dt)
@@ -154,6 +191,41 @@ def check_arguments(runs: int, *, T: float, dt: float, seed: int = 0,
         if (isinstance(val, bool) or not isinstance(val, numbers.Real)
                 or not 0 <= float(val) < math.inf):
             raise ArgumentError(name, f"must be a non-negative finite number, got {val!r}")
+
+
+def check_params(pkg: ModuleType, p: Mapping[str, float] | None) -> np.ndarray:
+    """The runtime parameter vector of every run of a sweep.
+
+    Parameters
+    ----------
+    pkg : module
+        The generated package.
+    p : dict, optional
+        Overrides NAME → value of the package's defaults.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``pkg.params(p)``.
+
+    Raises
+    ------
+    codegen.errors.ArgumentError
+        Named ``p`` (the CLI's ``--p``): an unknown name (the message lists the known
+        ones) or a value the spec's rules refuse.
+    """
+    if p is None:
+        return pkg.params()
+    if not isinstance(p, Mapping):
+        raise ArgumentError("p", f"must be a dict NAME -> value, got {type(p).__name__}")
+    for k in p:
+        if k not in pkg.P_NAMES:
+            raise ArgumentError("p", f"unknown parameter {k!r}; known: "
+                                f"{', '.join(pkg.P_NAMES)}")
+    try:
+        return pkg.params(dict(p))
+    except ValueError as exc:
+        raise ArgumentError("p", str(exc)) from None
 
 
 def _package(path: str):
@@ -177,14 +249,17 @@ def _mapped(pkg, name: str, R: int):
     return f
 
 
-def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float, p: Any = None, *,
+              stop: Callable[[], bool] | None = None) -> np.ndarray:
     """The runs ``(q0, theta, seed)`` of one group, side by side; one row per run.
 
     Columns: |Z(T)|, max |τ|, V(0), V(T), diverged (1.0/0.0), an estimate that must be
-    positive went below zero (1.0/0.0). Each run is the same discrete
-    map as ``pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed)`` (same compiled chunk,
-    same disturbance, the package's own chunk loop and blow-up test), so the numbers agree
-    with it to rounding. Every index comes from ``pkg.metadata["state_layout"]``.
+    positive went below zero (1.0/0.0), then θ̂(T) (NaN where the run diverged). Each run
+    is the same discrete map as ``pkg.simulate(q0=q0, theta=theta, T=T, dt=dt, seed=seed,
+    p=p)`` (same compiled chunk, same disturbance, the package's own chunk loop and blow-up
+    test), so the numbers agree with it to rounding. Every index comes from
+    ``pkg.metadata["state_layout"]``. ``stop`` is asked before each chunk: True stops the
+    group with :class:`Cancelled`.
     """
     rt = pkg._runtime  # the package's runtime: its chunk loop, blow-up test and layout
     R = len(cases)
@@ -199,7 +274,7 @@ def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float) -> np.nd
                   for c in cases])
     nx, ny = (max(sl.stop for sl in b.values()) for b in (xb, yb))
     theta = np.array([c[1] for c in cases], dtype=float).reshape(R, -1)
-    P = np.tile(pkg.params(), (R, 1))
+    P = np.tile(pkg.params(p), (R, 1))
     W = np.zeros((R, nchunks * K, m))
     for i, c in enumerate(cases):
         W[i, :N] = pkg.disturbance_signal(N, dt, c[2])
@@ -214,6 +289,8 @@ def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float) -> np.nd
     th_min = x[:, th_cols].copy()
 
     def fill(c: int) -> dict:
+        if stop is not None and stop():
+            raise Cancelled
         tin[:] = tk[c * K:(c + 1) * K]
         win[:] = W[:, c * K:(c + 1) * K]
         return {}  # the bound arrays stay
@@ -236,19 +313,27 @@ def run_group(pkg: ModuleType, cases: list[tuple], T: float, dt: float) -> np.nd
     positive = np.array(pkg.metadata.get("theta_positive", [False] * pt), dtype=bool)
     unphysical = (th_min[:, positive] < 0).any(axis=1) if pt else np.zeros(R, dtype=bool)
     out = np.column_stack([np.linalg.norm(y_end[:, yb["Z"]], axis=1), max_tau, V0,
-                           y_end[:, v_col], bad.astype(float), unphysical.astype(float)])
+                           y_end[:, v_col], bad.astype(float), unphysical.astype(float),
+                           x[:, th_cols]])
     out[bad, :4] = np.nan
+    out[bad, 6:] = np.nan
     return out
 
 
-def _batch(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
-    return run_group(_package(path), cases, T, dt)
+def _stopper(token: str | None) -> Callable[[], bool] | None:
+    return None if token is None else (lambda: token in _CANCELLED)
 
 
-def _batch_simd(path: str, cases: list[tuple], T: float, dt: float) -> np.ndarray:
+def _batch(path: str, cases: list[tuple], T: float, dt: float, p: Any = None,
+           token: str | None = None) -> np.ndarray:
+    return run_group(_package(path), cases, T, dt, p, stop=_stopper(token))
+
+
+def _batch_simd(path: str, cases: list[tuple], T: float, dt: float, p: Any = None,
+                token: str | None = None) -> np.ndarray:
     from codegen.tools.batched import run_group_batched
 
-    return run_group_batched(_package(path), cases, T, dt)
+    return run_group_batched(_package(path), cases, T, dt, p, stop=_stopper(token))
 
 
 #: how a sweep advances its runs: CasADi's map of the loop in q ("map"), or the batched
@@ -257,12 +342,14 @@ ENGINES = ("map", "batched")
 
 
 def draw_cases(pkg: ModuleType, runs: int, *, seed: int = 0, q_spread: float = 0.5,
-               theta_spread: float = 0.5) -> list[tuple[np.ndarray, np.ndarray, int]]:
-    """The sweep's runs ``(q0, theta, disturbance seed)``, drawn from ``seed``."""
+               theta_spread: float = 0.5, p: Any = None
+               ) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """The sweep's runs ``(q0, theta, disturbance seed)``, drawn from ``seed``; a spec
+    whose start is a Z0 gives q0 through ``pkg.q_from_Z(Z0, p=p)``, as ``simulate``."""
     rng = np.random.default_rng(seed)
     sim = pkg.metadata["simulation"]
     base_q = (np.asarray(sim["q0"], dtype=float) if sim["q0"] is not None
-              else pkg.q_from_Z(sim["Z0"]))
+              else pkg.q_from_Z(sim["Z0"], p=p))
     cases = []
     for i in range(runs):
         q0 = base_q + rng.uniform(-q_spread, q_spread, size=base_q.size)
@@ -272,60 +359,188 @@ def draw_cases(pkg: ModuleType, runs: int, *, seed: int = 0, q_spread: float = 0
     return cases
 
 
-def sweep(package: str | Path, runs: int = 1000, *, T: float = 30.0, dt: float | None = None,
-          seed: int = 0, q_spread: float = 0.5, theta_spread: float = 0.5,
-          executor: Executor | None = None, workers: int | None = None,
-          batch: int | None = None, engine: str = "map") -> SweepResult:
+Progress = Callable[[int, int], None]
+
+
+def _reporter(progress: bool | Progress | None, runs: int) -> tuple[Progress, Callable]:
+    """(report(done, total), close()) for ``progress``: a tqdm bar on stderr for True."""
+    if callable(progress):
+        return progress, lambda: None
+    if not progress:
+        return (lambda done, total: None), lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=runs, unit="run", desc="sweep", leave=True, dynamic_ncols=True)
+
+    def report(done: int, total: int) -> None:
+        bar.update(done - bar.n)
+
+    return report, bar.close
+
+
+def _collect(futs: list[Future], sizes: list[int], report: Progress,
+             rows: dict[int, np.ndarray]) -> None:
+    """Fill ``rows`` (group number → its rows) as the groups finish, calling ``report``
+    after each one: what finished is kept when Ctrl-C interrupts the wait."""
+    number = {f: i for i, f in enumerate(futs)}
+    total, done = sum(sizes), 0
+    for f in as_completed(futs):
+        i = number[f]
+        rows[i] = f.result()
+        done += sizes[i]
+        report(done, total)
+
+
+def _cancel(futs: list[Future], token: str, rows: dict[int, np.ndarray]) -> None:
+    """Stop the sweep: groups not started are cancelled, the running ones of this process
+    stop at their next chunk; the groups that finished meanwhile join ``rows``."""
+    _CANCELLED.add(token)
+    for f in futs:
+        f.cancel()
+    for i, f in enumerate(futs):
+        if i not in rows and f.done() and not f.cancelled() and f.exception() is None:
+            rows[i] = f.result()
+
+
+def _run_groups(executor: Executor | None, nworkers: int, task: Callable, groups: list,
+                args: tuple, report: Progress) -> tuple[dict[int, np.ndarray], bool]:
+    """Every group as a task of ``executor`` (own thread pool when None); the rows by
+    group number, and whether Ctrl-C stopped the sweep (the rows then are those that
+    finished)."""
+    own = executor is None
+    ex = ThreadPoolExecutor(max_workers=nworkers) if own else executor
+    token = uuid.uuid4().hex
+    futs: list[Future] = []
+    rows: dict[int, np.ndarray] = {}
+    stopped = False
+    try:
+        for g in groups:
+            futs.append(ex.submit(task, args[0], g, *args[1:], token))
+        _collect(futs, [len(g) for g in groups], report, rows)
+    except KeyboardInterrupt:
+        stopped = True
+        _cancel(futs, token, rows)
+    except BaseException:
+        stopped = True
+        _cancel(futs, token, rows)
+        raise
+    finally:
+        if own:
+            ex.shutdown(wait=not stopped, cancel_futures=stopped)
+    return rows, stopped
+
+
+def _result(rows: dict[int, np.ndarray], groups: list, bsize: int, secs: float,
+            nworkers: int, meta: dict, interrupted: bool) -> SweepResult:
+    order = sorted(rows)
+    nq, nth = len(groups[0][0][0]), len(groups[0][0][1])  # q0 and θ of a run
+    cases = [c for i in order for c in groups[i]]
+    R = np.vstack([rows[i] for i in order]) if order else np.zeros((0, 6 + nth))
+    index = np.array([i * bsize + j for i in order for j in range(len(groups[i]))], dtype=int)
+    return SweepResult(final_Z_norm=R[:, 0], max_tau=R[:, 1], V0=R[:, 2], V_end=R[:, 3],
+                       diverged=R[:, 4] > 0, unphysical=R[:, 5] > 0,
+                       theta_hat_end=R[:, 6:], seconds=secs,
+                       runs_per_second=len(index) / secs if secs > 0 else math.inf,
+                       workers=nworkers, meta=meta, index=index,
+                       q0=np.array([c[0] for c in cases], dtype=float).reshape(-1, nq),
+                       theta=np.array([c[1] for c in cases], dtype=float).reshape(-1, nth),
+                       run_seed=np.array([c[2] for c in cases], dtype=int),
+                       interrupted=interrupted)
+
+
+def sweep(package: str | Path, runs: int = 1000, *, T: float | None = None,
+          dt: float | None = None, seed: int = 0, q_spread: float = 0.5,
+          theta_spread: float = 0.5, executor: Executor | None = None,
+          workers: int | None = None, batch: int | None = None, engine: str = "map",
+          p: Mapping[str, float] | None = None,
+          progress: bool | Progress | None = None) -> SweepResult:
     """``runs`` disturbed closed loops with random initial states and parameter errors.
 
-    ``dt=None`` is the spec's ``[simulation] dt``. q0 = spec's initial state +
-    U(−q_spread, q_spread) per coordinate; true θ = nominal ·
-    (1 + U(−theta_spread, theta_spread)); disturbance seed = run index + seed.
+    Parameters
+    ----------
+    package : str or Path
+        The generated package directory.
+    runs : int
+        Number of runs.
+    T, dt : float, optional
+        Horizon and step; None is the spec's ``[simulation] T`` and ``dt``.
+    seed : int
+        Draws the cases: q0 = spec's initial state + U(−q_spread, q_spread) per
+        coordinate, true θ = nominal · (1 + U(−theta_spread, theta_spread)), disturbance
+        seed = run index + seed (see :func:`draw_cases`).
+    q_spread, theta_spread : float
+        Half-widths of the draws above.
+    executor : concurrent.futures.Executor, optional
+        Runs the groups (processes, dask, ...); default a thread pool of ``workers``
+        threads (default: all cores).
+    workers : int, optional
+        Threads of the own pool; also sizes the groups.
+    batch : int, optional
+        Runs per group (one task each): default 32, or runs / workers when that is
+        smaller; 256 with ``engine="batched"``.
+    engine : str
+        One of :data:`ENGINES`.
+    p : dict, optional
+        Runtime parameter overrides (NAME → value) of every run, as ``simulate(p=...)``.
+    progress : bool or callable, optional
+        None or False: silent; True: a tqdm bar on stderr; a callable
+        ``progress(runs_finished, runs)`` is called as each group finishes.
 
-    The runs are cut into groups of ``batch`` (default 32, or runs / workers when that is
-    smaller; 256 with ``engine="batched"``), one task each. Without ``executor`` the tasks
-    run on a thread pool of ``workers`` threads (default: all cores). ``engine`` is one of
-    :data:`ENGINES`.
+    Returns
+    -------
+    SweepResult
+        One row per run, in run order whatever the order the groups finish in, bit for
+        bit the same for any executor and group size.
 
-    Bad arguments (``runs < 1``, ``dt <= 0``, ``T`` shorter than one step, ...) raise
-    :class:`~codegen.errors.ArgumentError` (a ``ValueError``) before any run, see
-    :func:`check_arguments`.
+    Raises
+    ------
+    SweepInterrupted
+        Ctrl-C (KeyboardInterrupt) while waiting: the groups not yet started are
+        cancelled (the running ones of the own thread pool stop at their next chunk);
+        ``.result`` holds the finished runs.
+    codegen.errors.ArgumentError
+        Bad arguments (``runs < 1``, ``dt <= 0``, ``T`` shorter than one step, an unknown
+        ``p``, ...), a ``ValueError``, before any run: see :func:`check_arguments` and
+        :func:`check_params`.
     """
     check_arguments(runs, T=T, dt=dt, seed=seed, workers=workers, batch=batch,
                     q_spread=q_spread, theta_spread=theta_spread)
     if engine not in ENGINES:
         raise ArgumentError("engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
     path = str(Path(package).resolve())
+    pkg = _package(path)
+    pv = check_params(pkg, p)
     if engine == "batched":
         from codegen.tools.batched import library
 
-        library(_package(path))  # compiled before the clock starts, refused early
-    if dt is None:  # the spec's step: small inertias need less than 1 ms (verify says)
-        dt = float(_package(path).metadata["simulation"]["dt"])
-        check_horizon(T, dt)
-    cases = draw_cases(_package(path), runs, seed=seed, q_spread=q_spread,
-                       theta_spread=theta_spread)
+        library(pkg)  # compiled before the clock starts, refused early
+    sim = pkg.metadata["simulation"]
+    T = float(sim["T"]) if T is None else T
+    dt = float(sim["dt"]) if dt is None else dt  # small inertias need < 1 ms (verify says)
+    check_horizon(T, dt)
+    cases = draw_cases(pkg, runs, seed=seed, q_spread=q_spread, theta_spread=theta_spread,
+                       p=pv)
     nworkers = workers or os.cpu_count() or 1
     # groups of 32, fewer when that leaves a worker idle
     cap = 256 if engine == "batched" else 32
     bsize = batch or max(1, min(cap, -(-runs // nworkers)))
+    groups = [cases[k:k + bsize] for k in range(0, runs, bsize)]
     task = _batch_simd if engine == "batched" else _batch
-    own = executor is None
-    if own:
-        executor = ThreadPoolExecutor(max_workers=nworkers)
+    report, close = _reporter(progress, runs)
+    meta = {"T": T, "dt": dt, "runs": runs, "seed": seed, "q_spread": q_spread,
+            "theta_spread": theta_spread, "p": {k: float(v) for k, v in (p or {}).items()},
+            "executor": type(executor).__name__ if executor is not None
+            else "ThreadPoolExecutor", "batch": bsize, "engine": engine,
+            "package": pkg.metadata["name"], "package_dir": path,
+            "spec_sha256": pkg.metadata.get("spec_sha256"),
+            "generator": pkg.metadata.get("generator")}
     t0 = time.perf_counter()
     try:
-        futs = [executor.submit(task, path, cases[k:k + bsize], T, dt)
-                for k in range(0, runs, bsize)]
-        rows = np.vstack([f.result() for f in futs])
+        rows, stopped = _run_groups(executor, nworkers, task, groups, (path, T, dt, pv),
+                                    report)
     finally:
-        if own:
-            executor.shutdown()
-    secs = time.perf_counter() - t0
-    return SweepResult(final_Z_norm=rows[:, 0], max_tau=rows[:, 1], V0=rows[:, 2],
-                       V_end=rows[:, 3], diverged=rows[:, 4] > 0,
-                       unphysical=rows[:, 5] > 0, seconds=secs,
-                       runs_per_second=runs / secs, workers=nworkers,
-                       meta={"T": T, "dt": dt, "runs": runs, "seed": seed,
-                             "executor": type(executor).__name__, "batch": bsize,
-                             "engine": engine})
+        close()
+    res = _result(rows, groups, bsize, time.perf_counter() - t0, nworkers, meta, stopped)
+    if stopped:
+        raise SweepInterrupted(res)
+    return res

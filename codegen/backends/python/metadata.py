@@ -30,6 +30,8 @@ def metadata(d: Derivation, law: LawDesign, cat: Catalogue, chunk: int,
         "angles": [s.name for s in spec.angles],
         "velocities": [s.name for s in d.v],
         "inputs": list(spec.inputs),
+        # labels only (figures, saved results): parallel to coordinates and inputs
+        "units": spec.units,
         "n": len(d.q), "m": len(d.v), "r": spec.r,
         "chains": d.chains,
         "Z": [str(e) for e in law.bound("Z")],
