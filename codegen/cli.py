@@ -62,7 +62,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in g.timings.items())
     print(f"wrote {g.path} ({'compiled' if g.compiled else 'not compiled'}; {stages})")
     if args.fmu:
-        print(f"wrote {g.path / (g.path.name + '_controller.fmu')} (FMI 2.0 co-simulation)")
+        for kind in ("controller", "plant"):
+            print(f"wrote {g.path / f'{g.path.name}_{kind}.fmu'} (FMI 2.0 co-simulation)")
     return 0
 
 
@@ -279,8 +280,9 @@ def _add_model_verbs(sub) -> None:
     p.add_argument("--no-compile", action="store_true",
                    help="skip the C compiler (serialized CasADi functions only)")
     p.add_argument("--fmu", action="store_true",
-                   help="also write NAME/NAME_controller.fmu: the controller as an FMI 2.0 "
-                        "co-simulation FMU (needs a C compiler)")
+                   help="also write NAME/NAME_controller.fmu and NAME/NAME_plant.fmu: the "
+                        "controller and the plant as FMI 2.0 co-simulation FMUs (needs a C "
+                        "compiler)")
     p.set_defaults(fn=cmd_generate)
 
     p = sub.add_parser("verify", help="run every property check and print the table")

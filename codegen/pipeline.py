@@ -173,8 +173,8 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
         if fmu_files is not None:
             say("FMU")
             t4 = time.perf_counter()
-            build_fmu(cfg.build, f"{spec.name}_controller", fmu_files,
-                      tmp / f"{spec.name}_controller.fmu")
+            for model, sources in fmu_files.items():
+                build_fmu(cfg.build, model, sources, tmp / f"{model}.fmu")
             timings["fmu"] = time.perf_counter() - t4
 
     install(target, files, fill)
@@ -193,14 +193,21 @@ def check_fmu_options(build: BuildOptions) -> None:
     fmu_platform()
 
 
-def fmu_sources(inp: PackageInput, files: dict[str, str]) -> dict[str, str]:
-    """The files of the controller FMU: the standalone C controller and the FMU backend's
-    ``NAME_fmu.c`` and ``modelDescription.xml``."""
+def fmu_sources(inp: PackageInput, files: dict[str, str]) -> dict[str, dict[str, str]]:
+    """The files of each FMU by its model identifier: the controller FMU (the standalone
+    C controller and the FMU backend's wrapper) and the plant FMU (its C only), each with
+    its ``modelDescription.xml``."""
     from codegen.backends import fmu
 
     name = inp.name
-    out = {f: files[f] for f in (f"{name}_controller.c", f"{name}_controller.h")}
-    out.update(fmu.render(inp))
+    texts = fmu.render(inp)
+    out: dict[str, dict[str, str]] = {}
+    for kind in ("controller", "plant"):
+        own = {rel.split("/", 1)[1]: text for rel, text in texts.items()
+               if rel.startswith(f"{kind}/")}
+        if kind == "controller":
+            own.update({f: files[f] for f in (f"{name}_controller.c", f"{name}_controller.h")})
+        out[f"{name}_{kind}"] = own
     return out
 
 

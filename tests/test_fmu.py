@@ -1,7 +1,8 @@
-"""The controller as an FMI 2.0 co-simulation FMU (``generate NAME --fmu``), checked with
-fmpy: its validation passes, ``simulate_fmu`` returns the τ of ``Controller.step``, a
-co-simulation with our plant is ``simulate(sampled=True)``, bad input is refused with the
-states kept, and the archive is the same bytes for the same spec."""
+"""The controller and the plant as FMI 2.0 co-simulation FMUs (``generate NAME --fmu``),
+checked with fmpy: their validation passes, ``simulate_fmu`` returns the τ of
+``Controller.step``, a co-simulation of the controller FMU with our plant (Python, or the
+plant FMU) is ``simulate(sampled=True)``, bad input is refused with the states kept, the C
+compiles under strict flags, and an archive is the same bytes for the same spec."""
 
 import re
 import shutil
@@ -25,13 +26,15 @@ from codegen.pipeline import GenerateConfig, generate
 from codegen.spec.reader import MODELS_DIR
 from codegen.tools.simulate import import_package
 
-NM = shutil.which("nm")
+NM, CC = shutil.which("nm"), shutil.which("cc")
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-Wmissing-prototypes"]
 STATES = ["state.m0_hat", "state.I0_hat", "state.e_w1", "state.e_w2"]
 
 
 @pytest.fixture(scope="module")
 def fmu_pkg(derived, tmp_path_factory):
-    """name -> (package directory, .fmu path), generated once with --fmu."""
+    """name -> (package directory, controller .fmu), generated once with --fmu (the plant
+    FMU is next to it: NAME_plant.fmu)."""
     cache = {}
 
     def get(name):
@@ -39,6 +42,7 @@ def fmu_pkg(derived, tmp_path_factory):
             out = tmp_path_factory.mktemp(f"fmu_{name}")
             g = generate(derived(name), GenerateConfig(out=out, build=BuildOptions(fmu=True)))
             cache[name] = (g.path, g.path / f"{name}_controller.fmu")
+            assert (g.path / f"{name}_plant.fmu").is_file()
         return cache[name]
 
     return get
@@ -93,7 +97,7 @@ def test_fmu_validates_names_and_exports(fmu_pkg, name, tmp_path):
     with zipfile.ZipFile(fmu) as zf:
         names = zf.namelist()
         assert f"binaries/linux64/{name}_controller.so" in names
-        assert {f"sources/{name}_fmu.c", f"sources/{name}_controller.c"} <= set(names)
+        assert {f"sources/{name}_controller_fmu.c", f"sources/{name}_controller.c"} <= set(names)
         xml = zf.read("modelDescription.xml").decode()
     assert f'<Regenerate command="python -m codegen generate {name} --fmu"/>' in xml
     if NM:  # only the FMI API leaves the library
@@ -201,6 +205,8 @@ def test_same_spec_same_fmu_bytes(fmu_pkg, derived, tmp_path):
     again = generate(derived("unicycle"), GenerateConfig(out=tmp_path,
                                                          build=BuildOptions(fmu=True)))
     assert (again.path / "unicycle_controller.fmu").read_bytes() == fmu.read_bytes()
+    assert ((again.path / "unicycle_plant.fmu").read_bytes()
+            == (fmu.parent / "unicycle_plant.fmu").read_bytes())
 
 
 def test_hostile_summary_stays_inside_its_attribute(tmp_path):
@@ -243,3 +249,81 @@ def test_fmu_needs_a_compiler_and_says_so_first(tmp_path, monkeypatch):
     assert res.stderr.strip().splitlines() == [
         "error: --fmu: the FMU is compiled C: it cannot be built with --no-compile "
         "(compile=False)"]
+
+
+@pytest.mark.parametrize("name", ["unicycle", "knife_edge"])
+def test_plant_fmu_validates_and_starts_at_the_spec_case(fmu_pkg, name, tmp_path):
+    path, ctl_fmu = fmu_pkg(name)
+    fmu = path / f"{name}_plant.fmu"
+    assert validate_fmu(str(fmu)) == []
+    pkg = import_package(path)
+    meta = pkg.metadata
+    md = read_model_description(str(fmu), validate=True)
+    assert md.guid != read_model_description(str(ctl_fmu)).guid
+    by = {c: [v.name for v in md.modelVariables if v.causality == c]
+          for c in ("input", "output", "parameter")}
+    assert by["input"] == meta["inputs"] + [f"d.{nm}" for nm in meta["velocities"]]
+    assert by["output"] == meta["coordinates"] + meta["velocities"]
+    assert by["parameter"] == ([f"theta.{nm}" for nm in meta["physical_names"]]
+                               + [f"p.{nm}" for nm in pkg.P_NAMES if nm in meta["known"]])
+    res = pkg.simulate(T=1e-3, dt=1e-3, disturbance=None)
+    start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "output"}
+    np.testing.assert_allclose([start[nm] for nm in meta["coordinates"]], res["q"][0],
+                               rtol=0, atol=1e-12)
+    for f in ("controller", "plant"):  # the FMU C under strict flags
+        with zipfile.ZipFile(path / f"{name}_{f}.fmu") as zf:
+            zf.extractall(tmp_path / f)
+        out = subprocess.run([CC, *STRICT, "-c", str(tmp_path / f / "sources" /
+                                                      f"{name}_{f}_fmu.c"),
+                              "-o", str(tmp_path / f"{f}.o")], capture_output=True, text=True)
+        assert out.returncode == 0 and out.stderr == "", out.stderr
+
+
+def test_plant_fmu_is_rk4_of_the_plant_with_d(fmu_pkg, tmp_path):
+    """τ and d held: 20 communication steps of 2 ms (two RK4 substeps each, the spec's dt
+    is 1 ms) equal 40 RK4 steps of Plant.rhs(q, v, τ, d)."""
+    path, _ = fmu_pkg("unicycle")
+    pkg = import_package(path)
+    plant = pkg.Plant(theta=[1.5, 0.8])
+    tau, d = np.array([0.3, -0.1]), np.array([0.02, -0.01])
+    s = _Slave(path / "unicycle_plant.fmu", tmp_path,
+               start={"x": 0.2, "y": 0.0, "theta": 0.4, "v1": 0.1, "v2": 0.0, "theta.m0": 1.5,
+                      "theta.I0": 0.8})
+    s.set({"tau1": tau[0], "tau2": tau[1], "d.v1": d[0], "d.v2": d[1]})
+    for k in range(20):
+        s.fmu.doStep(currentCommunicationPoint=k * 2e-3, communicationStepSize=2e-3)
+    q, v, h = np.array([0.2, 0.0, 0.4]), np.array([0.1, 0.0]), 1e-3
+    for _ in range(40):
+        k1 = plant.rhs(q, v, tau, d)
+        k2 = plant.rhs(q + h / 2 * k1[0], v + h / 2 * k1[1], tau, d)
+        k3 = plant.rhs(q + h / 2 * k2[0], v + h / 2 * k2[1], tau, d)
+        k4 = plant.rhs(q + h * k3[0], v + h * k3[1], tau, d)
+        q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    np.testing.assert_allclose(s.get(["x", "y", "theta", "v1", "v2"]), [*q, *v],
+                               rtol=1e-12, atol=1e-15)
+    with pytest.raises(FMICallException):  # q is a start value, not an input
+        s.set({"x": 1.0})
+    s.close()
+
+
+def test_two_fmus_close_the_loop_as_simulate_sampled(fmu_pkg, tmp_path):
+    """A co-simulation master in Python with the controller FMU and the plant FMU (from
+    the plant's start values, 1 ms steps): simulate(sampled=True)'s trajectory."""
+    path, ctl_fmu = fmu_pkg("unicycle")
+    pkg = import_package(path)
+    res = pkg.simulate(T=0.3, dt=1e-3, disturbance=None, sampled=True)
+    meta = pkg.metadata
+    qv = meta["coordinates"] + meta["velocities"]
+    ctl, plant = _Slave(ctl_fmu, tmp_path / "c"), _Slave(path / "unicycle_plant.fmu",
+                                                          tmp_path / "p")
+    for k in range(300):
+        ctl.set(dict(zip(qv, plant.get(qv), strict=True)))
+        plant.set(dict(zip(meta["inputs"], ctl.get(meta["inputs"]), strict=True)))
+        ctl.fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+        plant.fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+    np.testing.assert_allclose(plant.get(meta["coordinates"]), res["q"][-1], rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_allclose(ctl.get(STATES[:2]), res["theta_hat"][-1], rtol=1e-9)
+    ctl.close()
+    plant.close()

@@ -1,19 +1,22 @@
-"""The FMU backend: the standalone C controller as an FMI 2.0 co-simulation FMU.
+"""The FMU backend: the controller, and the plant, as FMI 2.0 co-simulation FMUs.
 
-``render(inp)`` gives the two texts the FMU adds to the standalone C controller
-(:mod:`codegen.backends.c`): ``NAME_fmu.c``, the FMI 2.0 functions around
-``NAME_controller_step``, and ``modelDescription.xml``. :func:`codegen.build.fmu.build_fmu`
-compiles and zips them into ``NAME_controller.fmu``.
+``render(inp)`` gives the texts of two FMUs, by folder: ``controller/`` holds
+``NAME_controller_fmu.c`` (the FMI 2.0 functions around ``NAME_controller_step`` of the
+standalone C, :mod:`codegen.backends.c`) and its ``modelDescription.xml``; ``plant/`` holds
+``NAME_plant_fmu.c`` (the reduced dynamics (6)-(7) through the CasADi C of the catalogue's
+``plant``, integrated by RK4) and its ``modelDescription.xml``.
+:func:`codegen.build.fmu.build_fmu` compiles and zips each.
 
-The variables come from the package metadata, in one list (:func:`variables`) that both
-templates iterate: the measured q and v are inputs (named after the spec's coordinates and
-velocities), τ the outputs (the spec's inputs), every runtime parameter of ``p`` a tunable
-parameter ``p.NAME`` (``p.k_u1``, ``p.goal_x``: a namespace, as a gain may share its name
-with a coordinate, ``phi`` in knife_edge), and the controller states local variables
-``state.NAME`` by their layout names (``state.m0_hat``, ``state.e_w1``). τ is the law
-at the current communication point: an output depends on the inputs directly, and
-``fmi2DoStep(t, h)`` advances the states by one Euler step of ``h`` exactly as
-``Controller.step(t, q, v, h)`` does.
+Each FMU's variables are one list (:func:`controller_variables`, :func:`plant_variables`)
+that both of its templates iterate. The controller: the measured q and v are inputs (the
+spec's coordinates and velocities), τ the outputs (the spec's inputs), every runtime
+parameter a tunable parameter ``p.NAME`` (a namespace, as a gain may share its name with a
+coordinate: ``phi`` in knife_edge), the controller states locals ``state.NAME`` by their
+layout names (``state.m0_hat``). τ is the law at the current communication point (direct
+feedthrough) and ``fmi2DoStep(t, h)`` advances the states as ``Controller.step(t, q, v,
+h)`` does. The plant: τ and the disturbance ``d.NAME`` (τ_d1 per velocity) are inputs, q
+and v outputs with the spec's initial state as start values, θ ``theta.NAME`` and the known
+constants ``p.NAME`` tunable parameters.
 """
 
 from __future__ import annotations
@@ -23,7 +26,11 @@ import re
 import uuid
 from dataclasses import dataclass
 
-from codegen.backends.common import GENERATED_BY, PackageInput, environment, header
+import casadi as ca
+import numpy as np
+
+from codegen.backends.c import internal_only
+from codegen.backends.common import GENERATED_BY, PackageInput, casadi_c, environment, header
 from codegen.errors import GenerationError
 
 #: the backend's folder under ``templates/``
@@ -34,19 +41,30 @@ _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 @dataclass(frozen=True)
 class Variable:
-    """One FMI scalar variable: its name, value reference, causality, variability, start
-    value (None: computed), description, and the C lvalue that holds it in the instance
-    ``s`` of ``NAME_fmu.c``."""
+    """One FMI scalar variable: name, value reference, causality, variability, initial
+    (None: the FMI default), start value (None: computed), description, the C lvalue that
+    holds it in the instance ``s``, and its unit."""
 
     name: str
     vr: int
     causality: str
     variability: str
+    initial: str | None
     start: float | None
     description: str
     c_ref: str
-    kind: str  # "input", "output", "parameter", "local": what fmi2SetReal may do
     unit: str | None = None
+
+    @property
+    def kind(self) -> str:
+        return self.causality
+
+
+class _Vars(list):
+    def add(self, name, causality, start, description, c_ref, unit=None, *,
+            variability="continuous", initial=None):
+        self.append(Variable(name, len(self), causality, variability, initial, start,
+                             description, c_ref, unit))
 
 
 def _units(meta: dict, group: str, names: list[str]) -> list[str | None]:
@@ -54,28 +72,21 @@ def _units(meta: dict, group: str, names: list[str]) -> list[str | None]:
     return list(units) if units and len(units) == len(names) else [None] * len(names)
 
 
-def variables(meta: dict) -> list[Variable]:
-    """The FMU's variables in value-reference order: inputs q, v; outputs τ; parameters p;
-    locals (each controller state element by its layout name: ``state.m0_hat``...)."""
-    out: list[Variable] = []
-
-    def add(name, causality, variability, start, description, c_ref, kind, unit=None):
-        out.append(Variable(name, len(out), causality, variability, start, description,
-                            c_ref, kind, unit))
-
+def controller_variables(meta: dict) -> list[Variable]:
+    """The controller FMU's variables in value-reference order: inputs q, v; outputs τ;
+    parameters ``p.NAME``; locals ``state.NAME``."""
+    out = _Vars()
     q, v, tau = meta["coordinates"], meta["velocities"], meta["inputs"]
     for i, (nm, u) in enumerate(zip(q, _units(meta, "coordinates", q), strict=True)):
-        add(nm, "input", "continuous", 0.0, f"measured coordinate {nm} of q",
-            f"s->q[{i}]", "input", u)
+        out.add(nm, "input", 0.0, f"measured coordinate {nm} of q", f"s->q[{i}]", u)
     for i, nm in enumerate(v):
-        add(nm, "input", "continuous", 0.0, f"measured velocity {nm} of v (qdot = S(q) v)",
-            f"s->v[{i}]", "input")
+        out.add(nm, "input", 0.0, f"measured velocity {nm} of v (qdot = S(q) v)", f"s->v[{i}]")
     for i, (nm, u) in enumerate(zip(tau, _units(meta, "inputs", tau), strict=True)):
-        add(nm, "output", "continuous", None, f"control input {nm}: the law (31) at the "
-            "current communication point", f"s->tau[{i}]", "output", u)
+        out.add(nm, "output", None, f"control input {nm}: the law (31) at the current "
+                "communication point", f"s->tau[{i}]", u, initial="calculated")
     for i, (nm, val) in enumerate(zip(meta["p_names"], meta["p_default"], strict=True)):
-        add(f"p.{nm}", "parameter", "tunable", float(val), f"runtime parameter {nm} of p",
-            f"s->c.p[{i}]", "parameter")
+        out.add(f"p.{nm}", "parameter", float(val), f"runtime parameter {nm} of p",
+                f"s->c.p[{i}]", variability="tunable")
     blocks = {b["name"]: b for b in meta["state_layout"]["x"]}
     for st in meta["state_layout"]["controller"]:
         b = blocks[st]
@@ -83,8 +94,39 @@ def variables(meta: dict) -> list[Variable]:
         for i, nm in enumerate(b["names"]):
             what = (f"estimate of {meta['theta_names'][i]}" if st == "theta_hat"
                     and i < len(meta["theta_names"]) else f"controller state {st}[{i}]")
-            add(f"state.{nm}", "local", "continuous", float(start[i]),
-                f"{what} (advanced by fmi2DoStep)", f"s->c.{st}[{i}]", "local")
+            out.add(f"state.{nm}", "local", float(start[i]),
+                    f"{what} (advanced by fmi2DoStep)", f"s->c.{st}[{i}]", initial="exact")
+    _check_names(out)
+    return out
+
+
+def plant_variables(meta: dict, q0: list[float], v0: list[float]) -> list[Variable]:
+    """The plant FMU's variables in value-reference order: inputs τ and ``d.NAME``;
+    outputs q, v (start values ``q0``, ``v0``); parameters ``theta.NAME`` and the known
+    constants ``p.NAME``."""
+    out = _Vars()
+    q, v, tau = meta["coordinates"], meta["velocities"], meta["inputs"]
+    for i, (nm, u) in enumerate(zip(tau, _units(meta, "inputs", tau), strict=True)):
+        out.add(nm, "input", 0.0, f"input {nm}, held over the communication step",
+                f"s->tau[{i}]", u)
+    for i, nm in enumerate(v):
+        out.add(f"d.{nm}", "input", 0.0, f"disturbance tau_d1 along {nm} (M1 vdot = B1 tau "
+                "- C1 v - G1 - d)", f"s->d[{i}]")
+    for i, (nm, u) in enumerate(zip(q, _units(meta, "coordinates", q), strict=True)):
+        out.add(nm, "output", float(q0[i]), f"coordinate {nm} of q", f"s->q[{i}]", u,
+                initial="exact")
+    for i, nm in enumerate(v):
+        out.add(nm, "output", float(v0[i]), f"velocity {nm} of v (qdot = S(q) v)",
+                f"s->v[{i}]", initial="exact")
+    for i, (nm, val) in enumerate(zip(meta["physical_names"], meta["theta_true"],
+                                      strict=True)):
+        out.add(f"theta.{nm}", "parameter", float(val), f"physical parameter {nm}",
+                f"s->theta[{i}]", variability="tunable")
+    for i, nm in enumerate(meta["p_names"]):  # the known constants, in p's order
+        if nm not in meta["known"]:
+            continue
+        out.add(f"p.{nm}", "parameter", float(meta["p_default"][i]), f"known constant {nm}",
+                f"s->p[{i}]", variability="tunable")
     _check_names(out)
     return out
 
@@ -101,9 +143,12 @@ def _check_names(vs: list[Variable]) -> None:
         seen[v.name] = v
 
 
-def guid(meta: dict) -> str:
-    """The FMU's GUID: fixed by the spec's sha256 and the generator (same spec, same FMU)."""
-    digest = hashlib.sha256(f"{meta['spec_sha256']} {GENERATED_BY} fmi2-cs".encode()).digest()
+def guid(meta: dict, kind: str = "controller") -> str:
+    """An FMU's GUID: fixed by the spec's sha256, the generator and the kind
+    (``"controller"`` or ``"plant"``), so the same spec gives the same FMU."""
+    text = f"{meta['spec_sha256']} {GENERATED_BY} fmi2-cs" + ("" if kind == "controller"
+                                                              else f" {kind}")
+    digest = hashlib.sha256(text.encode()).digest()
     return "{" + str(uuid.UUID(bytes=digest[:16], version=4)) + "}"
 
 
@@ -112,25 +157,85 @@ def _header(inp: PackageInput, comment: str) -> list[str]:
     return [*lines[:-1], lines[-1] + " --fmu"]  # the command that makes this file
 
 
-def render(inp: PackageInput) -> dict[str, str]:
-    """``NAME_fmu.c`` and ``modelDescription.xml`` of the controller FMU."""
+def _context(inp: PackageInput, kind: str, vs: list[Variable], sources: list[str]) -> dict:
     meta, name = inp.metadata, inp.name
-    vs = variables(meta)
     sim = meta["simulation"]
-    units = sorted({v.unit for v in vs if v.unit})
-    ctx = dict(
-        name=name, NAME=name.upper(), model=f"{name}_controller", variables=vs,
-        inputs=[v for v in vs if v.kind == "input"],
-        outputs=[v for v in vs if v.kind == "output"], guid=guid(meta),
-        generator=GENERATED_BY, summary=inp.spec.summary or "", units=units,
+    outputs = [v for v in vs if v.causality == "output"]
+    feedthrough = kind == "controller"  # τ depends on q, v; the plant's q, v on nothing
+    deps = [v.vr + 1 for v in vs if v.causality == "input"] if feedthrough else []
+    return dict(
+        name=name, NAME=name.upper(), model=f"{name}_{kind}", kind=kind, variables=vs,
+        outputs=outputs, dependencies=" ".join(map(str, deps)),
+        initial_unknowns=[v for v in outputs if v.initial == "calculated"],
+        guid=guid(meta, kind), generator=GENERATED_BY, summary=inp.spec.summary or "",
+        units=sorted({v.unit for v in vs if v.unit}), sources=sources,
         stop_time=repr(float(sim["T"])), step_size=repr(float(sim["dt"])),
         header_c=_header(inp, "//"), header_xml=[ln.strip() for ln in _header(inp, "")],
         regenerate=_header(inp, "")[-1].split("Regenerate with: ", 1)[1],
         n_q=len(meta["coordinates"]), n_v=len(meta["velocities"]), n_tau=len(meta["inputs"]))
+
+
+def initial_state(inp: PackageInput) -> tuple[list[float], list[float]]:
+    """The spec's initial q and v (q from ``[simulation] Z0`` by Newton on the catalogue's
+    ``Z`` and ``Z_jacobian`` at the default p, as the package's ``q_from_Z`` does)."""
+    meta = inp.metadata
+    sim = meta["simulation"]
+    n = len(meta["coordinates"])
+    v0 = [float(x) for x in (sim.get("v0") or [0.0] * len(meta["velocities"]))]
+    if sim.get("q0") is not None:
+        return [float(x) for x in sim["q0"]], v0
+    fz, fj = inp.catalogue.functions["Z"], inp.catalogue.functions["Z_jacobian"]
+    p, z0, q = np.asarray(meta["p_default"], float), np.asarray(sim["Z0"], float), np.zeros(n)
+    for _ in range(100):
+        r = np.asarray(fz(q, p)).ravel() - z0
+        if np.linalg.norm(r) < 1e-12:
+            return q.tolist(), v0
+        q = q - np.linalg.solve(np.asarray(fj(q, p)), r)
+    raise GenerationError("FMU backend", f"no q with Z(q) = {sim['Z0']} for the plant's "
+                          "start values")
+
+
+def _plant_c(inp: PackageInput) -> dict:
+    """The CasADi C of the catalogue's ``plant`` (static) and its argument bindings."""
+    name = inp.name
+    plant = inp.catalogue.functions["plant"]
+    ins = plant.sx_in()
+    fn = ca.Function(f"{name}_plant_eval", ins, plant.call(ins), plant.name_in(),
+                     plant.name_out())
+    port = {"q": "q", "v": "v", "tau": "s->tau", "d": "s->d", "theta": "s->theta",
+            "p": "s->p", "qdot": "qdot", "vdot": "vdot"}
+    try:
+        args = [port[n] for n in plant.name_in()]
+        res = [port[n] for n in plant.name_out()]
+    except KeyError as exc:
+        raise GenerationError("FMU backend", f"the plant has a port {exc.args[0]!r} the FMU "
+                              "does not know") from None
+    return dict(c_plant=fn.name(), casadi_plant_c=internal_only(
+        casadi_c([fn], f"{name}_plant_fmu.c"), fn.name()), plant_args=args, plant_res=res,
+        sz_arg=fn.sz_arg(), sz_res=fn.sz_res(), sz_iw=fn.sz_iw(), sz_w=fn.sz_w())
+
+
+def render(inp: PackageInput) -> dict[str, str]:
+    """The texts of both FMUs: ``controller/…`` and ``plant/…`` (C and modelDescription)."""
+    meta, name = inp.metadata, inp.name
     env = environment()
-    return {f"{name}_fmu.c": env.get_template(f"{TEMPLATES}/fmu.c.j2").render(**ctx),
-            "modelDescription.xml":
-                env.get_template(f"{TEMPLATES}/modelDescription.xml.j2").render(**ctx)}
+    xml = env.get_template(f"{TEMPLATES}/modelDescription.xml.j2")
+    cv = controller_variables(meta)
+    ctx = _context(inp, "controller", cv, [f"{name}_controller_fmu.c", f"{name}_controller.c"])
+    out = {f"controller/{name}_controller_fmu.c":
+           env.get_template(f"{TEMPLATES}/controller_fmu.c.j2").render(**ctx),
+           "controller/modelDescription.xml": xml.render(**ctx)}
+    q0, v0 = initial_state(inp)
+    pv = plant_variables(meta, q0, v0)
+    ctx = _context(inp, "plant", pv, [f"{name}_plant_fmu.c"])
+    ctx.update(_plant_c(inp), q0=q0, v0=v0, p_default=[float(x) for x in meta["p_default"]],
+               theta_default=[float(x) for x in meta["theta_true"]],
+               n_p=len(meta["p_default"]), n_theta=len(meta["theta_true"]))
+    out[f"plant/{name}_plant_fmu.c"] = env.get_template(
+        f"{TEMPLATES}/plant_fmu.c.j2").render(**ctx)
+    out["plant/modelDescription.xml"] = xml.render(**ctx)
+    return out
 
 
-__all__ = ["TEMPLATES", "Variable", "guid", "render", "variables"]
+__all__ = ["TEMPLATES", "Variable", "controller_variables", "guid", "initial_state",
+           "plant_variables", "render"]
