@@ -111,16 +111,7 @@ def closed_loop(pkg, ctl, T=30.0, dt=1e-3):
     for k in range(int(round(T / dt))):
         tau = ctl.step(k * dt, q, v, dt)
         max_tau = max(max_tau, float(np.max(np.abs(tau))))
-
-        def f(qq, vv, tau=tau):
-            return plant.rhs(qq, vv, tau)
-
-        k1 = f(q, v)
-        k2 = f(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
-        k3 = f(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
-        k4 = f(q + dt * k3[0], v + dt * k3[1])
-        q = q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        q, v = plant.rk4(q, v, tau, dt)
     Z = np.asarray(pkg.functions["Z"](q, pkg.params())).ravel()
     return q, float(np.linalg.norm(Z)), max_tau
 

@@ -208,7 +208,8 @@ def test_plant_rhs_equals_the_plant_function(pkg):
 
 def test_plant_drives_scipy_like_integration_to_the_compiled_loop(pkg):
     """RK4 in Python with Plant.rhs and Controller.step (tau held over the step) equals
-    simulate(sampled=True) without disturbance: the same arithmetic."""
+    simulate(sampled=True) without disturbance: the same arithmetic; Plant.rk4 is that
+    step bit for bit."""
     plant, ctl = pkg.Plant(), pkg.Controller()
     res = pkg.simulate(T=0.2, dt=1e-3, disturbance=None, sampled=True)
     q, v = res["q"][0].copy(), res["v"][0].copy()
@@ -223,7 +224,9 @@ def test_plant_drives_scipy_like_integration_to_the_compiled_loop(pkg):
         k2 = f(q + h / 2 * k1[0], v + h / 2 * k1[1])
         k3 = f(q + h / 2 * k2[0], v + h / 2 * k2[1])
         k4 = f(q + h * k3[0], v + h * k3[1])
+        step = plant.rk4(q, v, tau, h)  # the shipped step: the same arithmetic
         q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        assert np.array_equal(step[0], q) and np.array_equal(step[1], v)
     assert np.allclose(q, res["q"][-1], rtol=1e-9, atol=1e-12)
     assert np.allclose(v, res["v"][-1], rtol=1e-9, atol=1e-12)

@@ -150,16 +150,7 @@ def test_cosimulation_with_our_plant_is_the_sampled_loop(fmu_pkg, tmp_path):
         s.set(dict(zip(names, [*q, *v], strict=True)))
         tau = s.get(["tau1", "tau2"])
         s.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-
-        def f(qq, vv, tau=tau):
-            return plant.rhs(qq, vv, tau)
-
-        k1 = f(q, v)
-        k2 = f(q + h / 2 * k1[0], v + h / 2 * k1[1])
-        k3 = f(q + h / 2 * k2[0], v + h / 2 * k2[1])
-        k4 = f(q + h * k3[0], v + h * k3[1])
-        q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        q, v = plant.rk4(q, v, tau, h)
     np.testing.assert_allclose(q, res["q"][-1], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(s.get(STATES[:2]), res["theta_hat"][-1], rtol=1e-9)
     s.close()
@@ -281,7 +272,7 @@ def test_plant_fmu_validates_and_starts_at_the_spec_case(fmu_pkg, name, tmp_path
 
 def test_plant_fmu_is_rk4_of_the_plant_with_d(fmu_pkg, tmp_path):
     """τ and d held: 20 communication steps of 2 ms (two RK4 substeps each, the spec's dt
-    is 1 ms) equal 40 RK4 steps of Plant.rhs(q, v, τ, d)."""
+    is 1 ms) equal 40 steps of Plant.rk4(q, v, τ, h, d)."""
     path, _ = fmu_pkg("unicycle")
     pkg = import_package(path)
     plant = pkg.Plant(theta=[1.5, 0.8])
@@ -294,12 +285,7 @@ def test_plant_fmu_is_rk4_of_the_plant_with_d(fmu_pkg, tmp_path):
         s.fmu.doStep(currentCommunicationPoint=k * 2e-3, communicationStepSize=2e-3)
     q, v, h = np.array([0.2, 0.0, 0.4]), np.array([0.1, 0.0]), 1e-3
     for _ in range(40):
-        k1 = plant.rhs(q, v, tau, d)
-        k2 = plant.rhs(q + h / 2 * k1[0], v + h / 2 * k1[1], tau, d)
-        k3 = plant.rhs(q + h / 2 * k2[0], v + h / 2 * k2[1], tau, d)
-        k4 = plant.rhs(q + h * k3[0], v + h * k3[1], tau, d)
-        q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        q, v = plant.rk4(q, v, tau, h, d)
     np.testing.assert_allclose(s.get(["x", "y", "theta", "v1", "v2"]), [*q, *v],
                                rtol=1e-12, atol=1e-15)
     with pytest.raises(FMICallException):  # q is a start value, not an input

@@ -39,7 +39,8 @@ class Plant:
     """q̇ = S v and M1 v̇ = B1 τ − C1 v − G1 − d (eqs. 6-7) at the physical parameters θ.
 
     ``rhs(q, v, tau, d=None)`` returns (q̇, v̇) as new arrays; ``d`` is the disturbance τ_d1
-    in the velocity coordinates (None: 0). ``p`` (the known constants among the runtime
+    in the velocity coordinates (None: 0); ``rk4(q, v, tau, h, d=None)`` is one RK4 step
+    of ``h`` with τ and d held. ``p`` (the known constants among the runtime
     parameters) and ``theta`` (default: the spec's true values) may be assigned.
     """
 
@@ -99,6 +100,18 @@ class Plant:
                 self._d_set = True
         self._run()
         return self._qdot.copy(), self._vdot.copy()
+
+    def rk4(self, q: Any, v: Any, tau: Any, h: float, d: Any = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) one classical RK4 step of ``h`` later, τ and d held over the step (what
+        ``simulate(sampled=True)`` does per step), through :meth:`rhs`."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        k1q, k1v = self.rhs(q, v, tau, d)
+        k2q, k2v = self.rhs(q + h / 2 * k1q, v + h / 2 * k1v, tau, d)
+        k3q, k3v = self.rhs(q + h / 2 * k2q, v + h / 2 * k2v, tau, d)
+        k4q, k4v = self.rhs(q + h * k3q, v + h * k3v, tau, d)
+        return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
+                v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
 
     def _convert(self, q: Any, v: Any, tau: Any) -> None:
         try:
