@@ -223,8 +223,7 @@ def test_a_library_that_does_not_load_is_rebuilt_even_without_compiler(
 
 
 def test_with_compiler_a_package_without_library_is_compiled(derived, tmp_path, monkeypatch):
-    if simulate_tools.c_compiler() is None:
-        pytest.skip("no C compiler")
+    assert simulate_tools.c_compiler() is not None, "this test needs the C compiler 'cc'"
     out = tmp_path / "gen"
     pkg = generate(derived("unicycle"), GenerateConfig(
         out=out, build=BuildOptions(compile=False))).path
