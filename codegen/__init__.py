@@ -8,7 +8,8 @@ Public API (the stages of the pipeline, each a function of the previous one's re
 - :func:`derive`: the model derivation (7)-(22) with its checks (:mod:`codegen.model`);
 - :func:`verify`: the derivation's checks, the law's and the closed loop's;
 - :func:`generate`: law, CasADi functions, backends, compiled package (:mod:`codegen.pipeline`);
-- :func:`simulate`, :func:`sweep`: the closed loop of a generated package (:mod:`codegen.tools`).
+- :func:`simulate`, :func:`sweep`: the closed loop of a generated package (:mod:`codegen.tools`);
+- :func:`load_result`: a saved run read back, the type a package's ``simulate`` returns.
 
 Examples
 --------
@@ -35,7 +36,7 @@ _LAZY = {"generate": "codegen.pipeline", "GenerateConfig": "codegen.pipeline",
          "DeriveOptions": "codegen.pipeline", "BuildOptions": "codegen.pipeline",
          "RuntimeOptions": "codegen.pipeline",
          "verify": "codegen.verification", "simulate": "codegen.tools.run",
-         "sweep": "codegen.tools.sweep"}
+         "sweep": "codegen.tools.sweep", "load_result": "codegen.tools.result_io"}
 
 
 def __getattr__(name: str) -> Any:
@@ -48,4 +49,4 @@ def __getattr__(name: str) -> Any:
 
 __all__ = ["BuildOptions", "CodegenError", "Derivation", "DeriveOptions", "ExpressionError",
            "GenerateConfig", "ModelSpec", "PropertyError", "RuntimeOptions", "SpecError", "__version__", "derive", "generate", "list_models",
-           "load_model", "simulate", "sweep", "verify"]
+           "load_model", "load_result", "simulate", "sweep", "verify"]

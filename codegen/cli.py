@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 import time
 from pathlib import Path
@@ -35,9 +36,9 @@ def _progress(quiet: bool):
 
 
 def cmd_models(args: argparse.Namespace) -> int:
-    from codegen.tools.report import models_table
+    from codegen.tools.report import models_json, models_table
 
-    print(models_table())
+    print(json.dumps(models_json(), indent=2) if args.json else models_table())
     return 0
 
 
@@ -69,17 +70,24 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     from codegen.errors import PropertyError
-    from codegen.model.derive import report_table
+    from codegen.model.derive import check_rows, report_table
     from codegen.verification import verify
 
     try:
         d = verify(args.spec, chained=args.chained, progress=_progress(args.quiet),
                    time_limit=args.time_limit)
     except PropertyError as exc:
-        if exc.checks:  # the table so far, the failed row last; the error line follows
+        if args.json:  # the rows so far and the error; the error line follows on stderr
+            print(json.dumps({"model": exc.model, "ok": False,
+                              "checks": check_rows(exc.checks), "error": str(exc)},
+                             indent=2))
+        elif exc.checks:  # the table so far, the failed row last; the error line follows
             print(report_table(exc.checks))
         raise
-    print(d.report())
+    print(json.dumps(d.to_json(), indent=2) if args.json else d.report())
+    for c in d.checks:  # what passed but needs acting on, once more where it is seen
+        if c.warning:
+            print(f"warning: {d.spec.name}: {c.name}: {c.warning}", file=sys.stderr)
     return 0 if d.ok else 1
 
 
@@ -164,8 +172,29 @@ def _check_goal(goal: dict | None, pkg: object) -> None:
                             f"{', '.join(spec['keys'])}")
 
 
+#: ``simulate --plot``: the figure formats and the resolution (dots per inch) by default
+FIGURE_FORMATS = ("png", "pdf", "svg")
+FIGURE_DPI = 110
+#: the accepted ``--dpi`` range
+DPI_RANGE = (20, 1200)
+
+
+def _check_figure_options(args: argparse.Namespace) -> None:
+    """``--format`` and ``--dpi`` go with ``--plot``; the dpi within :data:`DPI_RANGE`."""
+    from codegen.errors import ArgumentError
+
+    for flag, val in (("format", args.format), ("dpi", args.dpi)):
+        if val is not None and not args.plot:
+            raise ArgumentError(flag, "applies to the figures: give --plot DIR too")
+    if args.dpi is not None and not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
+        raise ArgumentError("dpi", f"must be an integer from {DPI_RANGE[0]} to "
+                            f"{DPI_RANGE[1]}, got {args.dpi}")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
+
+    from codegen.tools import references as refs
 
     from codegen.errors import ArgumentError, SpecError
     from codegen.tools.simulate import ensure_package, import_package, save_result, summary
@@ -178,8 +207,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         check_output(args.out, (".npz", ".csv"))
     if args.plot:
         check_plot_dir(args.plot)
+    _check_figure_options(args)
     pv = _parse_p(args.p)
     goal = _parse_goal(args.goal)
+    track, q0 = refs.parse_track(args.track), refs.parse_q0(args.q0)
+    refs.check_combination(goal, args.plan, track)
     say = _progress(args.quiet)
     with _time_limit(args):
         pkg_dir = ensure_package(args.target, out=args.gen_dir, progress=say)
@@ -192,9 +224,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         pv.update(pkg.goal_params(goal))
     say(f"simulating {pkg.metadata['name']} ({'compiled' if pkg.compiled else 'serialized'})")
     dist = None if args.no_disturbance else "paper"
+    run: dict = dict(T=args.T, dt=args.dt, seed=args.seed, disturbance=dist,
+                     sampled=args.sampled)
+    if q0 is not None:
+        run["q0"] = refs.q0_vector(q0, pkg)
+    if args.plan:  # issue 26: follow a plan to the goal, or a reference
+        run.update(goal=goal, plan=True)
+    elif track is not None:
+        run["reference"] = refs.make_reference(track, pkg)
     try:
-        res = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed, disturbance=dist,
-                           p=pv or None, sampled=args.sampled)
+        res = pkg.simulate(p=pv or None, **run)
     except pkg.SimulationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -209,6 +248,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         err = res["q"][-1] - target
         print(f"goal {args.goal}: target q = {np.round(target, 6).tolist()}, final "
               f"|q - target| = {np.linalg.norm(err):.4g}")
+    if args.plan or track is not None:
+        print(refs.tracking_summary(res, pkg, goal if args.plan else None))
     if args.out:
         saved = save_result(res, args.out, pkg.metadata, seed=args.seed, dt=args.dt,
                             disturbance=dist, goal=goal)
@@ -221,16 +262,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             say("ablation runs")
             base = dict(pv)
             ablation = {"paper law": res}
-            ablation["adaptation off"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
-                                                      disturbance=dist,
-                                                      p={**base, "adapt_scale": 0.0},
-                                                      sampled=args.sampled)
-            ablation["no sliding term"] = pkg.simulate(T=args.T, dt=args.dt, seed=args.seed,
-                                                       disturbance=dist,
-                                                       p={**base, "sliding_scale": 0.0},
-                                                       sampled=args.sampled)
+            ablation["adaptation off"] = pkg.simulate(p={**base, "adapt_scale": 0.0}, **run)
+            ablation["no sliding term"] = pkg.simulate(p={**base, "sliding_scale": 0.0},
+                                                       **run)
         files = write_figures(res, pkg.metadata, args.plot, ablation=ablation,
-                              disturbance=dist is not None)
+                              disturbance=dist is not None,
+                              target=None if goal is None else pkg.goal_q(p=pv),
+                              fmt=args.format or "png", dpi=args.dpi or FIGURE_DPI)
         print(f"wrote {len(files)} figures to {args.plot}: "
               + ", ".join(f.name for f in files))
     return 0
@@ -329,6 +367,8 @@ def _add_common(p: argparse.ArgumentParser,
 def _add_model_verbs(sub) -> None:
     """models, generate, verify, show: the verbs on a spec."""
     p = sub.add_parser("models", help="list the bundled models")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON document: models and families")
     p.set_defaults(fn=cmd_models)
 
     p = sub.add_parser("generate", help="generate the controller package")
@@ -344,6 +384,9 @@ def _add_model_verbs(sub) -> None:
 
     p = sub.add_parser("verify", help="run every property check and print the table")
     _add_common(p)
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON document: model, ok and the checks as rows with name, "
+                        "ok, how, detail")
     p.set_defaults(fn=cmd_verify)
 
     p = sub.add_parser("show", help="print S, T1, T2, Psi, Z, M3, C3, G3, B3, Phi, u_d, tau")
@@ -375,9 +418,22 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--goal", metavar="x=X,y=Y,theta=A",
                    help="drive to this goal pose (specs with planar symmetry; keys are the "
                         "spec's position and first heading)")
-    p.add_argument("--plot", metavar="DIR", help="write the figures (PNG) to DIR")
+    p.add_argument("--plan", action="store_true",
+                   help="plan a motion to --goal (within the domain and [limits]) and "
+                        "follow it; T default: the plan's duration + 10 s")
+    p.add_argument("--track", metavar="circle:r=R,v=V|figure8:a=A,v=V|FILE.csv",
+                   help="track a reference: a built-in one or a CSV (columns t and the "
+                        "coordinates); T default: its duration")
+    p.add_argument("--q0", metavar="x=X,y=Y,...",
+                   help="start pose by coordinate name (a coordinate not named is 0)")
+    p.add_argument("--plot", metavar="DIR", help="write the figures to DIR")
+    p.add_argument("--format", choices=FIGURE_FORMATS, default=None,
+                   help="figure format for --plot (default png)")
+    p.add_argument("--dpi", type=int, default=None,
+                   help=f"figure resolution for --plot (default {FIGURE_DPI})")
     p.add_argument("--no-ablation", action="store_true", help="skip the ablation figure")
-    p.add_argument("--out", metavar="FILE", help="save the run as .npz or .csv")
+    p.add_argument("--out", metavar="FILE", help="save the run as .npz or .csv (with a plan "
+                   "or a reference also q_ref.NAME and the tracking errors)")
     p.add_argument("--gen-dir", default="generated", help="where packages are generated")
     p.add_argument("--quiet", action="store_true")
     _add_time_limit(p)
@@ -393,9 +449,11 @@ def _add_run_verbs(sub) -> None:
     p.add_argument("--p", action="append", metavar="NAME=VALUE",
                    help="override a runtime parameter of every run (repeat the flag for more)")
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT|local[:N]",
                    help="run on a Dask cluster (pip install '.[dask]'); every worker must "
-                        "see the package directory at the same path")
+                        "see the package directory at the same path; local or local:N "
+                        "starts a LocalCluster of N worker processes (default: one per "
+                        "core)")
     p.add_argument("--engine", choices=("map", "batched"), default="map",
                    help="map: the loop in q per run; batched: the runs as SIMD lanes of the "
                         "loop in chained coordinates (where the model has one)")

@@ -34,6 +34,7 @@ from codegen.errors import (
     hard_limit,
 )
 from codegen.laws import LawDesign, design_law
+from codegen.laws.registry import known_laws
 from codegen.model.derive import Derivation, current_time_limit, derive, describe_size
 from codegen.numeric.closed_loop import chunked
 from codegen.numeric.functions import CasadiModel, build_casadi
@@ -185,6 +186,21 @@ def generate(spec: ModelSpec | Derivation | str | Path, cfg: GenerateConfig | No
     return Generated(path=target, compiled=any(compiled), timings=timings)
 
 
+def reference_design(d: Derivation, law: LawDesign) -> LawDesign | None:
+    """The tracking law around ``law``'s kinematic law, for the package's ``step_ref``:
+    only for a spec with planar symmetry (the goal frame) and a law built on the dynamic
+    layer (a :class:`~codegen.laws.registry.LawPlugin` with a ``kinematic`` hook)."""
+    from codegen.laws.dynamic_program import design_from
+    from codegen.laws.registry import load_law
+    from codegen.laws.tracking.law import control_law as tracking_law
+
+    plugin = load_law(law.kind) if law.kind in known_laws() else None
+    if law.goal is None or plugin is None or plugin.kinematic is None:
+        return None
+    opts = d.spec.controller.law_options if law.kind == d.spec.controller.law else None
+    return design_from(tracking_law(d, plugin.kinematic(opts)), "tracking")
+
+
 def law_stage(d: Derivation, seconds: float, remaining: float, kind: str | None = None
               ) -> tuple[LawDesign, CasadiModel]:
     """The law ``kind`` (None: the spec's) and its CasADi functions, within what is left
@@ -194,7 +210,7 @@ def law_stage(d: Derivation, seconds: float, remaining: float, kind: str | None 
     try:
         with hard_limit(remaining) as limit, fixed_sympy_random():
             law = design_law(d, kind)
-            return law, build_casadi(law, d.spec.name)
+            return law, build_casadi(law, d.spec.name, reference_design(d, law))
     except OverBudget as exc:
         if exc.token is not limit:
             raise

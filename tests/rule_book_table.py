@@ -1,7 +1,7 @@
 """The one table of bad parameter sets (issue 25 §3) that runs through all five enforcers
 of the rule book: the spec reader and ``verify`` (tests/test_rule_book.py), ``Controller.p``,
 the C library and the controller FMU (tests/test_c_refusals.py). Each row is refused by
-each with the same rule id (the declarations of ``codegen/laws/paper/runtime.py``).
+each with the same rule id (the declarations of ``codegen/rules.py``).
 
 The rows are for the unicycle with ``tau_limit = [5.0, 5.0]`` (:func:`limited_text`).
 """

@@ -393,7 +393,9 @@ def test_summary_when_every_run_diverged():
                       workers=1)
     line = res.summary()
     assert "\n" not in line and "3 runs" in line and "diverged: 3 (every run)" in line
-    assert res.to_json()["final_Z_norm"] == [None, None, None]
+    doc = res.to_json()
+    assert (doc["final_Z_norm_median"], doc["final_Z_norm_max"]) == (None, None)
+    assert [r["final_Z_norm"] for r in doc["per_run"]] == [None, None, None]
 
 
 @pytest.fixture(scope="module")
@@ -418,7 +420,7 @@ def test_sweep_where_every_run_diverges_writes_the_results_and_exits_1(wild_pack
     assert lines[1] == f"wrote {out}"
     data = json.loads(out.read_text())
     assert data["runs"] == 3 and data["diverged"] == 3 and data["T"] == 1.0
-    assert data["final_Z_norm"] == [None, None, None]
+    assert [r["final_Z_norm"] for r in data["per_run"]] == [None, None, None]
 
 
 # --------------------------------------------------------------------------------------

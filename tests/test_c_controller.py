@@ -73,8 +73,8 @@ def test_header_is_plain_c(unicycle_dir):
     for f in ("unicycle_controller.c", "unicycle_controller.h", "main.c"):
         src = (unicycle_dir / f).read_text()
         includes = set(re.findall(r'#include\s+[<"]([^>"]+)[>"]', src))
-        # tgmath.h only in a build that picks the type (-DUNICYCLE_REAL=float)
-        assert includes <= {"unicycle_controller.h", "math.h", "tgmath.h", "stdio.h",
+        # no tgmath.h, not even for -DUNICYCLE_REAL=float (newlib's breaks: issue 30)
+        assert includes <= {"unicycle_controller.h", "math.h", "stdio.h",
                             "stdlib.h", "string.h"}, (f, includes)
         assert "casadi/" not in src and "casadi.h" not in src
 

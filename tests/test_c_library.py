@@ -23,7 +23,7 @@ def _run(cmd, cwd):
 
 
 @pytest.mark.parametrize("name, exported", [
-    ("unicycle", {"init", "step", "set_goal", "check", "rule", "rule_id"}),
+    ("unicycle", {"init", "step", "step_ref", "set_goal", "check", "rule", "rule_id"}),
     ("knife_edge", {"init", "step", "check", "rule", "rule_id"})])
 def test_strict_flags_and_only_the_public_api(shared_package, tmp_path, name, exported):
     assert CC and CXX and NM, "cc, c++ and nm are needed"

@@ -2,7 +2,7 @@
 refuses (issue 24 B4): one table of bad parameter sets runs through ``Controller.p``, the
 C step (ctypes; a refused step returns STEP_BAD_PARAMETER and leaves the caller's τ
 untouched) and the FMU's fmi2SetReal (fmi2Error, the rule's text in the log, p kept).
-The rules are one table (``ParameterRules.table`` of the law runtime) that all three
+The rules are one table (``LawDesign.rules``, metadata.json ``rules``) that all three
 check by, and the bad sets are the shared table of tests/rule_book_table.py (the spec reader
 and verify take it in tests/test_rule_book.py): each refusal carries the same rule id."""
 
@@ -131,9 +131,8 @@ def test_bad_parameters_are_refused_by_python_c_and_fmu(limited, tmp_path):
     every row, naming the same entry and the row's rule id."""
     pkg = import_package(limited)
     names = list(pkg.P_NAMES)
-    law = __import__(f"{pkg.__name__}._law", fromlist=["ParameterRules"])
-    table = law.ParameterRules(pkg.P_NAMES, len(pkg.metadata["known"]), pkg.N_V,
-                               pkg.N_THETA).table(pkg.TAU_MAX)
+    rules = __import__(f"{pkg.__name__}._rules", fromlist=["from_json"])
+    table = rules.from_json(pkg.metadata["rules"])
     c = _C(limited, tmp_path)
     p = c.array(c.lib.shim_p_offset(), len(names))
     theta_hat = c.array(c.lib.shim_theta_offset(), 2)
@@ -208,11 +207,10 @@ def test_bad_parameters_are_refused_by_python_c_and_fmu(limited, tmp_path):
 
 def test_rule_numbers_and_texts_are_the_python_table(limited, tmp_path):
     """NAME_controller_rule(id) for every id is the message of the same row of the table
-    the Python package checks by (``_law.ParameterRules.table``); 0 is ok."""
+    the Python package checks by (metadata.json ``rules``); 0 is ok."""
     pkg = import_package(limited)
-    law = __import__(f"{pkg.__name__}._law", fromlist=["ParameterRules"])
-    table = law.ParameterRules(pkg.P_NAMES, len(pkg.metadata["known"]), pkg.N_V,
-                               pkg.N_THETA).table(pkg.TAU_MAX)
+    rules = __import__(f"{pkg.__name__}._rules", fromlist=["from_json"])
+    table = rules.from_json(pkg.metadata["rules"])
     c = _C(limited, tmp_path)
     got = [c.lib.unicycle_controller_rule(k).decode() for k in range(len(table) + 2)]
     assert got == ["ok", *[f"parameter {r.key}: {r.problem} [{r.id}]" for r in table],

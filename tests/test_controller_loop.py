@@ -72,7 +72,10 @@ def test_a_refused_step_keeps_the_last_values(pkg):
 
 
 def test_tau_limit_saturates_and_freezes_the_adaptation(pkg, limited):
-    assert limited.P_NAMES[-5:-3] == ("tau_limit1", "tau_limit2")
+    # the shared entries after the law's: tau limits, the goal pose, the tracking gains
+    at = list(limited.P_NAMES).index("tau_limit1")
+    assert limited.P_NAMES[at:at + 5] == ("tau_limit1", "tau_limit2", "goal_x", "goal_y",
+                                         "goal_theta")
     rng = np.random.default_rng(7)
     n_sat = n_free = 0
     free, lim = pkg.Controller(), limited.Controller()

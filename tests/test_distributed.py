@@ -5,6 +5,7 @@ the check of what comes back (issue 24 B7), with stand-ins for the client and ex
 
 import contextlib
 import importlib.util
+import re
 import subprocess
 import sys
 from concurrent.futures import Executor, Future
@@ -66,19 +67,19 @@ def test_cli_scheduler(shared_package, cluster):
 # ---------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("address, says", [
-    ("notaurl", "error: --scheduler: malformed address 'notaurl': expected tcp://HOST:PORT"),
+    ("notaurl", "error: --scheduler: malformed address 'notaurl': expected tcp://HOST:PORT, local or local:N"),
     ("tcp://[::1", "error: --scheduler: malformed address 'tcp://[::1' (Invalid IPv6 URL): "
-                   "expected tcp://HOST:PORT"),
+                   "expected tcp://HOST:PORT, local or local:N"),
     ("tcp://host", "error: --scheduler: malformed address 'tcp://host': expected "
-                   "tcp://HOST:PORT"),
+                   "tcp://HOST:PORT, local or local:N"),
     ("http://host:1", "error: --scheduler: malformed address 'http://host:1': unknown scheme "
-                      "'http'; expected tcp://HOST:PORT"),
+                      "'http'; expected tcp://HOST:PORT, local or local:N"),
     ("inproc://10.0.0.1/1/2", "error: --scheduler: 'inproc://10.0.0.1/1/2': the Dask scheme "
-                              "inproc:// is not supported here; expected tcp://HOST:PORT"),
+                              "inproc:// is not supported here; expected tcp://HOST:PORT, local or local:N"),
     ("tls://host:8786", "error: --scheduler: 'tls://host:8786': the Dask scheme tls:// is not "
-                        "supported here; expected tcp://HOST:PORT"),
+                        "supported here; expected tcp://HOST:PORT, local or local:N"),
     ("ucx://host:8786", "error: --scheduler: 'ucx://host:8786': the Dask scheme ucx:// is not "
-                        "supported here; expected tcp://HOST:PORT"),
+                        "supported here; expected tcp://HOST:PORT, local or local:N"),
 ])
 def test_a_bad_address_is_one_line_before_any_work(address, says, tmp_path, capsys):
     gen = tmp_path / "gen"
@@ -155,7 +156,7 @@ class Answering(Executor):
 def test_a_malformed_answer_is_one_line(shared_package, answer, what):
     d = shared_package("unicycle")  # 2 base parameters: 6 + 2 columns
     with pytest.raises(ArgumentError) as e:
-        sweep(d, 2, T=0.1, executor=Answering(answer), workers=1)
+        sweep(d, 2, T=0.1, executor=Answering(answer), workers=1, batch=2)
     assert str(e.value) == (f"executor: group 0 came back as {what}, not a float64 array of "
                             "shape (2, 8): the executor's workers do not run this sweep's "
                             "code")
@@ -172,4 +173,5 @@ def test_cli_names_the_scheduler_for_a_malformed_answer(shared_package, monkeypa
                  "--quiet", "--scheduler", "tcp://127.0.0.1:1"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
-    assert err.startswith("error: --scheduler: group 0 came back as a list, not a float64 ")
+    # two groups of one run (1 % of the runs, at least 1): either may be the first back
+    assert re.match(r"error: --scheduler: group [01] came back as a list, not a float64 ", err)

@@ -22,11 +22,11 @@ def _module_name(path: Path) -> str:
 
 
 def _shipped(name: str) -> bool:
-    """Files copied into generated packages (``_runtime.py``, ``_controller.py``,
-    ``_plant.py``): there they import their siblings, so they cannot be imported in place."""
+    """Files copied into generated packages (every ``_NAME.py`` of
+    ``codegen/backends/python/shipped``): there they import their siblings, so they cannot
+    be imported in place."""
     head, _, last = name.rpartition(".")
-    return (head.startswith("codegen.backends.python")
-            and last.lstrip("_") in {"runtime", "controller", "plant"})
+    return head == "codegen.backends.python.shipped" and last.startswith("_")
 
 
 #: every module of the generator, found on disk (a new module is collected by itself)
@@ -47,7 +47,8 @@ def test_every_module_with_examples_is_collected():
     assert not with_examples & {m for m in ALL_MODULES if _shipped(m)}
 
 #: what ``import codegen`` must offer (README, "Python API")
-PUBLIC_API = ["load_model", "list_models", "derive", "generate", "simulate", "sweep", "verify"]
+PUBLIC_API = ["load_model", "list_models", "derive", "generate", "simulate", "sweep", "verify",
+              "load_result"]
 
 FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 

@@ -45,7 +45,7 @@ def test_kinematic_gains_take_their_places_in_p(zero_law):
     assert des.parameter_names == (
         "R", "L", "kx", "rho_1_1", "c", "Lambda_1_1", "Lambda_1_2", "Lambda_2_1",
         "Lambda_2_2", "Gamma_1", "Gamma_2", "phi", "sigma", "sliding_scale", "adapt_scale",
-        "ky", "goal_x", "goal_y", "goal_theta")
+        "ky", "goal_x", "goal_y", "goal_theta", "track_k1", "track_a", "track_eps")
     assert des.defaults[2] == 2.0 and des.defaults[15] == 3.0
     assert des.detail.gains.kinematic == {"kx": des.parameters[2].symbol,
                                          "ky": des.parameters[15].symbol}

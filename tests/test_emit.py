@@ -125,9 +125,10 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         blob = _decode_casadi(raw) if rel.endswith(".casadi") else raw
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
-    # __init__.py, _runtime.py, _controller.py, _plant.py, _law.py, two CasADi C files,
-    # the batched loop's C, controller .c/.h, main.c
-    assert n_text == 11
+    # __init__.py, _runtime.py, _controller.py, _plant.py, _rules.py, _trajectory.py,
+    # _planner.py, _result.py, _named.py, two CasADi C files, the batched loop's C,
+    # controller .c/.h, main.c
+    assert n_text == 15
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 
@@ -161,6 +162,7 @@ FUNCTION_IO = {
     "controller": (["t", "q", "v", "theta_hat", "e_w", "p"],
                    ["tau", "s", "u_d", "theta_hat_dot", "e_w_dot"]),
     "plant": (["q", "v", "tau", "d", "theta", "p"], ["qdot", "vdot"]),
+    "plant_rk4": (["q", "v", "tau", "d", "theta", "p", "h"], ["q_next", "v_next"]),
     "V": (["t", "q", "v", "theta_hat", "e_w", "theta", "p"], ["V"]),
     "sim_step": (["x", "t", "w", "theta", "p", "h"], ["x_next", "y"]),
 }
@@ -627,10 +629,11 @@ def test_simulate_equals_a_loop_of_sim_steps(pkg):
 
 def test_generated_init_has_no_generator_imports(pkg_dir):
     """The package's modules import the standard library, numpy and casadi only (and one
-    another: ``from . import _law``), never the generator."""
-    for rel in ("__init__.py", "_runtime.py", "_controller.py", "_plant.py", "_law.py"):
+    another: ``from . import _rules``), never the generator."""
+    for rel in ("__init__.py", "_runtime.py", "_controller.py", "_plant.py", "_rules.py",
+                "_trajectory.py", "_planner.py", "_result.py", "_named.py"):
         src = (pkg_dir / rel).read_text()
         imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*|\.)", src))
-        assert imports <= {"__future__", "collections", "json", "math", "os", "sys",
+        assert imports <= {"__future__", "collections", "dataclasses", "json", "math", "os", "sys",
                            "tempfile", "typing", "warnings", "pathlib", "casadi", "numpy",
                            "."}, (rel, imports)

@@ -87,7 +87,12 @@ def test_fmu_validates_names_and_exports(fmu_pkg, name, tmp_path):
     assert md.guid == guid(meta) and md.coSimulation.modelIdentifier == f"{name}_controller"
     by = {c: [v.name for v in md.modelVariables if v.causality == c]
           for c in ("input", "output", "parameter", "local")}
-    assert by["input"] == meta["coordinates"] + meta["velocities"]
+    # then, with planar symmetry, the reference and its switch (tests/test_fmu_reference.py)
+    ref = ([f"x_ref.x{i + 1}" for i in range(len(meta["coordinates"]))]
+           + [f"{b}.{b[:-4]}{i + 1}" for b in ("u_ref", "du_ref")
+              for i in range(len(meta["velocities"]))] + ["use_reference"]
+           if "step_ref" in meta["functions"] else [])
+    assert by["input"] == meta["coordinates"] + meta["velocities"] + ref
     assert by["output"] == meta["inputs"]
     assert by["parameter"] == [f"p.{nm}" for nm in pkg.P_NAMES]
     layout = {b["name"]: b["names"] for b in meta["state_layout"]["x"]}

@@ -110,10 +110,12 @@ def test_shared_layer_appends_tau_limits_then_goal_to_every_law(tmp_path):
         d = codegen.derive(str(_spec(tmp_path, f"lim_{law}", law=law, tau_limit=[5.0, 4.0])))
         des = design_law(d)
         names = des.parameter_names
-        assert names[-5:] == ("tau_limit1", "tau_limit2", "goal_x", "goal_y", "goal_theta")
-        assert des.defaults[-5:-3] == (5.0, 4.0)
+        # then the tracking law's gains (issue 26), last: step and step_ref share p
+        assert names[-8:] == ("tau_limit1", "tau_limit2", "goal_x", "goal_y", "goal_theta",
+                              "track_k1", "track_a", "track_eps")
+        assert des.defaults[-8:-6] == (5.0, 4.0)
         assert des.tau_limit == tuple(p.symbol for p in tau_limits(d))
-        assert des.goal is not None and des.goal.parameters == des.parameters[-3:]
+        assert des.goal is not None and des.goal.parameters == des.parameters[-6:-3]
 
 
 def test_a_law_can_wrap_another(tmp_path, monkeypatch):
@@ -151,7 +153,7 @@ def test_a_registered_target_that_is_no_plugin_is_refused(tmp_path, monkeypatch)
 def test_a_checkout_that_is_not_installed_finds_the_bundled_laws(monkeypatch):
     """No entry points at all (``python cli.py`` in a plain checkout): the built-in table."""
     monkeypatch.setattr(registry, "entry_points", lambda group: [])
-    assert known_laws() == ("homogeneous", "paper")
+    assert known_laws() == ("homogeneous", "paper", "tracking")
     assert load_law("homogeneous").read_spec is not None
 
 

@@ -18,21 +18,24 @@ def _mit0_paths() -> list[str]:
     return re.findall(r"^  - (\S+)", text, flags=re.M)
 
 
-def test_licence_lists_every_file_that_ships_into_generated_output():
+def test_licence_lists_every_file_that_ships_into_generated_output(tmp_path):
+    """Every static file a generated package carries (the shipped folder's modules, the
+    rule book) is covered by a MIT-0 line of LICENSE, and no line is stale."""
+    from codegen.backends.python import RULES
+
     listed = _mit0_paths()
-    shipped = {str(p.relative_to(REPO)) for p in (RUNTIME, CONTROLLER, PLANT)}
-    # every module of the shipped folder is copied into packages (its __init__ is not)
-    in_folder = {str(p.relative_to(REPO)) for p in SHIPPED.glob("_*.py")
-                 if p.name != "__init__.py"}
-    assert shipped == in_folder
-    assert shipped <= set(listed), shipped - set(listed)
+    covered = {str(q.relative_to(REPO)) for p in listed for q in REPO.glob(p.rstrip("/"))}
+    shipped = {str(p.relative_to(REPO)) for p in (RUNTIME, CONTROLLER, PLANT, RULES)}
+    shipped |= {str(p.relative_to(REPO)) for p in SHIPPED.glob("_*.py")
+                if p.name != "__init__.py"}
+    assert shipped <= covered, shipped - covered
     assert "templates/" in listed
-    law_glob = "codegen/laws/*/runtime.py"
-    assert law_glob in listed
-    paper_runtime = REPO / "codegen" / "laws" / "paper" / "runtime.py"  # shipped as _law.py
-    assert paper_runtime.is_file() and paper_runtime.relative_to(REPO).match(law_glob)
     for p in listed:  # no stale entry
         assert list(REPO.glob(p.rstrip("/"))), p
+    # what a package really holds: every .py of it but __init__.py comes from those files
+    pkg = REPO / "generated" / "unicycle"
+    names = {p.name for p in pkg.glob("_*.py") if p.name != "__init__.py"}
+    assert names == {Path(s).name.replace("rules.py", "_rules.py") for s in shipped}, names
 
 
 def test_pyproject_and_citation_agree():

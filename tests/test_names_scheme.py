@@ -8,9 +8,15 @@ import pytest
 from codegen.backends.fmu import controller_variables, plant_variables
 from codegen.cli import main
 from codegen.errors import SpecError
-from codegen.spec.names import BLOCK_NAMES, FMU_BLOCKS, RESULT_BLOCKS, structured_names
+from codegen.spec.names import (
+    BLOCK_NAMES,
+    FMU_BLOCKS,
+    RESULT_BLOCKS,
+    TRACKING_BLOCKS,
+    structured_names,
+)
 from codegen.spec.reader import MODELS_DIR, load_model
-from codegen.tools.simulate import RESULT_KEYS, import_package, result_columns
+from codegen.tools.simulate import RESULT_KEYS, TRACKING_KEYS, import_package, result_columns
 
 UNICYCLE = (MODELS_DIR / "unicycle.toml").read_text()
 
@@ -24,7 +30,8 @@ def _spec(tmp_path, old: str, new: str):
 
 def test_the_block_names_are_the_code_s():
     assert RESULT_BLOCKS == RESULT_KEYS
-    assert BLOCK_NAMES == set(RESULT_BLOCKS) | set(FMU_BLOCKS)
+    assert TRACKING_BLOCKS == TRACKING_KEYS
+    assert BLOCK_NAMES == set(RESULT_BLOCKS) | set(TRACKING_BLOCKS) | set(FMU_BLOCKS)
 
 
 @pytest.mark.parametrize("name", ["unicycle", "unicycle_offset"])

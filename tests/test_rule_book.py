@@ -1,5 +1,5 @@
 """One rule book (issue 25 §3): the rules on the gains are declared once
-(``RULES`` of codegen/laws/paper/runtime.py, shipped as ``_law.py``), each with an id, and the
+(``RULES`` of codegen/rules.py, shipped as ``_law.py``), each with an id, and the
 spec reader, ``verify``, ``Controller.p``, the C library and the FMU all report that id. Here
 the spec reader and ``verify`` on the shared table (tests/rule_book_table.py); the three
 runtimes on the same table in tests/test_c_refusals.py."""
@@ -16,15 +16,16 @@ from rule_book_table import BAD, GOOD, limited_text
 from codegen import cli
 from codegen.build import BuildOptions
 from codegen.errors import SpecError
-from codegen.laws.paper.runtime import (
+from codegen.pipeline import GenerateConfig, generate
+from codegen.rules import (
     RULES,
+    Declared,
     Family,
     ParameterRules,
     broken,
     estimate_rules,
     expand,
 )
-from codegen.pipeline import GenerateConfig, generate
 from codegen.spec.reader import load_model
 from codegen.spec.variant import controller_variant
 from codegen.tools.simulate import import_package
@@ -103,7 +104,14 @@ def test_every_id_is_declared_once_and_the_table_uses_only_declared_ids():
                                           "rho.finite", "c.finite"]
     declared = {d.id for d in RULES if d.gain != "*"}
     assert {r.id for r in table if r.kind != "finite"} == declared - {
-        "tau_limit.positive", "homogeneous.positive", "heat.nonzero", "heat.beta.distinct"}
+        "tau_limit.positive", "homogeneous.positive", "heat.nonzero", "heat.beta.distinct",
+        "track.positive"}
+    # a family found by a prefix (the tracking gains, a plug-in law's own): its rule joins
+    with_track = ParameterRules([*names, "track_k1"], 1, 2, 2).table(0.15)
+    assert [r.key for r in with_track if r.id == "track.positive"] == ["track_k1"]
+    plugin = ParameterRules([*names, "ex_k1"], 1, 2, 2, {"example": "ex_"}).table(
+        0.15, (Declared("example.positive", "example", "positive", "must be positive"),))
+    assert [r.key for r in plugin if r.id == "example.positive"] == ["ex_k1"]
 
 
 def test_expand_over_spec_values_and_over_p_agree():

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import codegen.laws.paper.runtime as law_runtime
+import codegen.rules as rule_book
 from codegen.backends.c import controller_states, step_bindings
-from codegen.backends.python import CONTROLLER, PLANT, RUNTIME
+from codegen.backends.python import CONTROLLER, PLANNER, PLANT, RUNTIME, SHIPPED
 from codegen.errors import GenerationError
 from codegen.tools.simulate import import_package
 
@@ -28,20 +28,20 @@ def unicycle_dir(shared_package):
 def pkg(unicycle_dir):
     return import_package(unicycle_dir)
 
-#: the paper law's runtime rules, shipped as ``_law.py``
-LAW = Path(law_runtime.__file__)
+#: the rule book, shipped as ``_rules.py``
+RULES_PY = Path(rule_book.__file__)
 
 
 def test_runtime_is_ruff_clean():
     res = subprocess.run([sys.executable, "-m", "ruff", "check", str(RUNTIME), str(CONTROLLER),
-                          str(PLANT), str(LAW)],
+                          str(PLANT), str(RULES_PY)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
 @pytest.mark.slow  # mypy in a subprocess, without a cache
 def test_runtime_type_checks(tmp_path):
-    # copies as they ship (``pkg/_runtime.py``, ``pkg/_law.py``): mypy would otherwise
+    # copies as they ship (``pkg/_runtime.py``, ``pkg/_rules.py``): mypy would otherwise
     # check the codegen packages above them too
     pkg = tmp_path / "pkg"
     pkg.mkdir()
@@ -49,7 +49,9 @@ def test_runtime_type_checks(tmp_path):
     shutil.copy(RUNTIME, pkg / "_runtime.py")
     shutil.copy(CONTROLLER, pkg / "_controller.py")
     shutil.copy(PLANT, pkg / "_plant.py")
-    shutil.copy(LAW, pkg / "_law.py")
+    for mod in PLANNER:  # the planner and its trajectories
+        shutil.copy(SHIPPED / mod, pkg / mod)
+    shutil.copy(RULES_PY, pkg / "_rules.py")
     res = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
                           "--no-incremental", "pkg"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
@@ -69,9 +71,10 @@ def test_package_runtime_is_the_runtime_module_verbatim(unicycle_dir):
     """Each shipped static module is the generated-file header, then the module itself."""
     text = (unicycle_dir / "_runtime.py").read_text(encoding="utf-8")
     assert _without_header(text) == RUNTIME.read_text(encoding="utf-8")
-    law = (unicycle_dir / "_law.py").read_text(encoding="utf-8")
-    assert _without_header(law) == LAW.read_text(encoding="utf-8")
-    for rel, src in (("_controller.py", CONTROLLER), ("_plant.py", PLANT)):
+    book = (unicycle_dir / "_rules.py").read_text(encoding="utf-8")
+    assert _without_header(book) == RULES_PY.read_text(encoding="utf-8")
+    for rel, src in (("_controller.py", CONTROLLER), ("_plant.py", PLANT),
+                     *((m, SHIPPED / m) for m in PLANNER)):
         text = (unicycle_dir / rel).read_text(encoding="utf-8")
         assert _without_header(text) == src.read_text(encoding="utf-8"), rel
 

@@ -100,7 +100,7 @@ def test_assigned_p_is_checked_and_a_refusal_keeps_the_old_values(pkg):
     with pytest.raises(ValueError, match=r"^unicycle: parameter c: c = 0.1 must exceed "
                                          r"tau_max = 0.15"):
         ctl.p = {"c": 0.1}
-    with pytest.raises(ValueError, match="p must have 19 entries"):
+    with pytest.raises(ValueError, match="p must have 22 entries"):
         ctl.p = np.ones(3)
     np.testing.assert_array_equal(ctl.p, before)
     # a dict starts from the defaults, like params()

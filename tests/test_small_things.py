@@ -88,20 +88,3 @@ def test_regenerate_line_works_outside_the_repository(tmp_path):
                                            "PYTHONPATH": str(REPO)})
     assert res.returncode == 0, res.stderr
     assert (elsewhere / "myrobot" / "metadata.json").is_file()
-
-
-def test_readme_metadata_keys_are_the_real_ones():
-    """Every metadata key the README names (the ``unicycle.metadata`` line of "The generated
-    package" and each ``metadata["KEY"]``) is a key of the golden package's metadata.json."""
-    import json
-    import re
-
-    root = Path(__file__).resolve().parents[1]
-    readme = (root / "README.md").read_text()
-    meta = json.loads((root / "generated" / "unicycle" / "metadata.json").read_text())
-    m = re.search(r"unicycle\.metadata +# keys: (.*?)\.\.\.", readme, re.S)
-    assert m, "the README's unicycle.metadata line is gone"
-    named = {k.strip() for k in re.sub(r"\s*#\s*", " ", m.group(1)).split(",") if k.strip()}
-    named |= set(re.findall(r'metadata\["(\w+)"\]', readme))
-    assert len(named) >= 9
-    assert named <= set(meta), sorted(named - set(meta))

@@ -64,4 +64,4 @@ def test_sweep_verb(pkg_dir, tmp_path, capsys):
     text = capsys.readouterr().out
     assert rc == 0 and "4 runs in" in text and "diverged: 0" in text
     data = json.loads(out.read_text())
-    assert data["runs"] == 4 and len(data["final_Z_norm"]) == 4
+    assert data["runs"] == 4 and len(data["per_run"]) == 4 and "final_Z_norm" not in data

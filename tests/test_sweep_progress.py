@@ -66,7 +66,9 @@ def test_out_per_run_equals_simulate_with_p(pkg_dir, pkg, tmp_path, engine, rel,
     assert [r["index"] for r in doc["per_run"]] == [0, 1, 2]
     for run, (q0, theta, seed) in zip(doc["per_run"], cases, strict=True):
         assert (run["q0"], run["theta"], run["seed"]) == (q0.tolist(), theta.tolist(), seed)
-    assert doc["final_Z_norm"] == [r["final_Z_norm"] for r in doc["per_run"]]
+    z = [r["final_Z_norm"] for r in doc["per_run"]]
+    assert "final_Z_norm" not in doc  # each run's |Z(T)| once, in per_run
+    assert (doc["final_Z_norm_median"], doc["final_Z_norm_max"]) == (np.median(z), max(z))
     for run in doc["per_run"][:2]:
         _check_run(pkg, run, 2.0, s["dt"], P, rel=rel, **kw)
     # the overrides matter: without them the first run ends elsewhere

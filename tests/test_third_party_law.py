@@ -56,8 +56,9 @@ def _spec(tmp_path: Path, suffix: str, **opts: object) -> str:
 
 def test_the_example_is_unknown_until_installed(tmp_path):
     assert "example" not in known_laws()
-    with pytest.raises(SpecError, match=r"unknown control law 'example'; known: "
-                                        r"homogeneous, paper$"):
+    known = ", ".join(known_laws())
+    assert known.startswith("homogeneous, paper")
+    with pytest.raises(SpecError, match=rf"unknown control law 'example'; known: {known}$"):
         codegen.load_model(_spec(tmp_path, "ex", law="example"))
 
 
@@ -69,7 +70,9 @@ def test_example_law_generates_and_simulates(tmp_path, installed):
     # its own gains after the known constants, then the dynamic layer's, then the shared
     assert des.parameter_names[:7] == ("R", "L", "ex_k1", "ex_k2", "ex_a", "ex_omega",
                                        "rho_1_1")
-    assert des.parameter_names[-3:] == ("goal_x", "goal_y", "goal_theta")
+    shared = des.parameter_names[des.parameter_names.index("goal_x"):]
+    assert shared[:3] == ("goal_x", "goal_y", "goal_theta")
+    assert all(nm.startswith("track_") for nm in shared[3:])  # the tracking gains last
     assert des.defaults[2:6] == (0.3, 1.0, 1.0, 1.0)
     g = generate(d, GenerateConfig(out=tmp_path / "gen", build=BuildOptions(compile=False)))
     pkg = import_package(g.path)
@@ -126,3 +129,81 @@ def test_example_table_is_read_by_the_law_itself(tmp_path, installed):
         codegen.load_model(path)
     assert str(exc.value) == (f'{path}: controller.example: gains of the example law need '
                               'law = "example"')
+
+
+@pytest.mark.slow  # compiles the C library and builds the controller FMU
+def test_plug_in_gain_rules_are_enforced_by_python_c_and_fmu(tmp_path, installed):
+    """The example declares ``example.positive`` on its family ``ex_*`` (``LawPlugin.rules``,
+    ``families``): the package's p, the C library's check and the FMU refuse ex_k1 = -1
+    with that id, as they refuse the bundled rules."""
+    import ctypes
+    import shutil
+    import subprocess
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    g = generate(_spec(tmp_path, "exr", law="example"),
+                 GenerateConfig(out=tmp_path / "gen", build=BuildOptions(fmu=True)))
+    pkg, name = import_package(g.path), "unicycle_exr"
+    rows = [r for r in pkg.metadata["rules"] if r["id"] == "example.positive"]
+    assert [r["key"] for r in rows] == ["ex_k1", "ex_k2", "ex_a", "ex_omega"]
+    with pytest.raises(ValueError, match=r"parameter ex_k1: must be positive, got -1.0 "
+                                         r"\[example.positive\]$"):
+        pkg.Controller(p={"ex_k1": -1.0})
+    # C: NAME_controller_check on a struct whose p holds ex_k1 = -1
+    shim = tmp_path / "shim.c"
+    shim.write_text(f'#include <stddef.h>\n#include "{name}_controller.h"\n'
+                    f"size_t shim_size(void);\nsize_t shim_p(void);\n"
+                    f"size_t shim_size(void) {{ return sizeof({name}_controller_t); }}\n"
+                    f"size_t shim_p(void) {{ return offsetof({name}_controller_t, p); }}\n")
+    lib = tmp_path / "libctl.so"
+    cc = shutil.which("cc")
+    assert cc, "a C compiler is needed"
+    res = subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", f"-I{g.path}", "-o",
+                          str(lib), str(g.path / f"{name}_controller.c"), str(shim), "-lm"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    c = ctypes.CDLL(str(lib))
+    c.shim_size.restype = c.shim_p.restype = ctypes.c_size_t
+    getattr(c, f"{name}_controller_rule_id").restype = ctypes.c_char_p
+    buf = ctypes.create_string_buffer(c.shim_size())
+    getattr(c, f"{name}_controller_init")(buf)
+    p = (ctypes.c_double * len(pkg.P_NAMES)).from_buffer(buf, c.shim_p())
+    assert getattr(c, f"{name}_controller_check")(buf) == 0
+    p[list(pkg.P_NAMES).index("ex_k1")] = -1.0
+    rule = getattr(c, f"{name}_controller_check")(buf)
+    assert getattr(c, f"{name}_controller_rule_id")(rule).decode() == "example.positive"
+    # FMU: setting the tunable ex_k1 = -1 is an fmi2Error
+    fmu_path = g.path / f"{name}_controller.fmu"
+    md = read_model_description(str(fmu_path))
+    ref = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path), str(tmp_path / "u")),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="ex")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    with pytest.raises(FMICallException):
+        slave.setReal([ref["p.ex_k1"]], [-1.0])
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_a_law_without_k_u_needs_no_k_u(tmp_path, installed):
+    """k_u belongs to the paper's u_d (23): the example law (and the homogeneous one) read
+    a [controller] without it, the paper law names it missing."""
+    path = tmp_path / "unicycle_noku.toml"
+    path.write_text(controller_variant("unicycle", "noku", replace=True, law="example")
+                    .replace("\nk_u = ", "\n# k_u = "))
+    assert "\nk_u" not in path.read_text()
+    spec = codegen.load_model(str(path))
+    assert spec.controller.k_u == ()
+    assert not any(nm.startswith("k_u") for nm in design_law(codegen.derive(spec))
+                   .parameter_names)
+    paper = tmp_path / "unicycle_paper_noku.toml"
+    paper.write_text(path.read_text().replace('law = "example"', 'law = "paper"'))
+    with pytest.raises(SpecError) as exc:
+        codegen.load_model(str(paper))
+    assert str(exc.value) == f"{paper}: controller.k_u: missing list of numbers"

@@ -13,6 +13,9 @@ from codegen.laws.design import LawDesign
 from codegen.model.derive import Derivation
 from codegen.model.regressor import base_value, must_be_positive
 from codegen.numeric.catalogue import Catalogue
+from codegen.numeric.plan_functions import domain_at_origin
+from codegen.rules import to_json
+from codegen.spec.units import velocity_units
 
 #: the version of the metadata.json layout, raised when a key is renamed or changes its
 #: meaning; the shipped runtime refuses a package whose version is newer than its own
@@ -39,6 +42,8 @@ def metadata(d: Derivation, law: LawDesign, cat: Catalogue, chunk: int,
         "coordinates": [s.name for s in d.q],
         "angles": [s.name for s in spec.angles],
         "velocities": [s.name for s in d.v],
+        # labels too, read off S (None where S does not tell): the FMUs' velocity units
+        "velocity_units": velocity_units(d.S, d.q, spec.angles, spec.units["coordinates"]),
         "inputs": list(spec.inputs),
         # labels only (figures, saved results): parallel to coordinates and inputs
         "units": spec.units,
@@ -58,10 +63,18 @@ def metadata(d: Derivation, law: LawDesign, cat: Catalogue, chunk: int,
         "law": law.kind,
         "kinematic": spec.controller.kinematic,
         "p_names": list(law.parameter_names),
+        # the rule book's table on p (codegen.rules): what Python, C and the FMU check
+        "rules": to_json(law.rules),
         "p_default": list(law.defaults),
         # goal poses (codegen.laws.goal): the keys of a goal and their entries of p
         "goal": None if law.goal is None else {
             "keys": list(law.goal.keys), "p_names": [g.name for g in law.goal.parameters]},
+        # the planner (issue 26): [limits], the planar motion, the domain's scale at q*
+        "limits": spec.limits.as_metadata(),
+        "planar": None if spec.planar is None else {
+            "positions": [[a.name, b.name] for a, b in spec.planar.positions],
+            "headings": [h.name for h in spec.planar.headings]},
+        "domain_origin": domain_at_origin(law),
         "switching": law.switching,
         "adaptation": spec.controller.adaptation,
         "heat": spec.controller.heat.kind,

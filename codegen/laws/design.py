@@ -12,13 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import sympy as sp
 
 from codegen.model.derive import Derivation
 from codegen.model.reduction import Check
+from codegen.rules import Rule
 
 if TYPE_CHECKING:
     from codegen.laws.goal import GoalFrame
@@ -105,9 +105,9 @@ class LawDesign:
     switching: str
     #: outputs of the ``controller`` function besides τ and the state derivatives
     reported: tuple[str, ...] = ()
-    #: the law's static runtime module (its rules on p: ``ParameterRules``), shipped in
-    #: every generated Python package as ``_law.py``
-    runtime: Path | None = None
+    #: the rule book's table on p (:class:`codegen.rules.Rule` rows, set by
+    #: :func:`codegen.laws.registry.design_law`): what Python, C and the FMU check
+    rules: tuple[Rule, ...] = ()
     smoothing: Callable[[LawDesign], LawDesign] | None = None
     #: the law's own pieces, for display and tests (the paper law: a ``ControlLaw``)
     detail: object = None
@@ -122,6 +122,9 @@ class LawDesign:
     smooth_at_target: bool = True
     #: the closed loop in chained coordinates (None: only the loop in q, v)
     chained: ChainedLoop | None = None
+    #: runtime inputs of the program besides t, q, v, the states and p (name → symbols,
+    #: e.g. the tracking law's ``x_ref``, ``u_ref``, ``du_ref``), bound by the controller
+    inputs: tuple[tuple[str, tuple[sp.Symbol, ...]], ...] = ()
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -93,6 +93,11 @@ class KinematicPart:
     ud: sp.Matrix
     away: sp.Boolean | None = None
     heat: sp.Expr = sp.Integer(0)
+    #: runtime inputs u_d is written in besides Z, t, e_w (name → symbols, e.g. the
+    #: tracking law's ``x_ref``), given to the controller at each call
+    inputs: tuple[tuple[str, tuple[sp.Symbol, ...]], ...] = ()
+    #: (symbol, its time derivative) for the inputs: the chain rule's ∂u_d/∂r · ṙ of u̇_d
+    rates: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
 
 
 def _no_gains(_d: Derivation, _zf: ZForm, _add: Add) -> dict[str, Any]:
@@ -245,6 +250,8 @@ class ControlLaw:
     plant_z: tuple[sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix, sp.Matrix] | None = None
     #: the kinematic law u_d came from
     kinematic: Kinematic | None = None
+    #: the runtime inputs of u_d besides Z, t, e_w (:attr:`KinematicPart.inputs`)
+    inputs: tuple[tuple[str, tuple[sp.Symbol, ...]], ...] = ()
 
 
 def dynamic_law(d: Derivation, kin: Kinematic) -> ControlLaw:
@@ -273,6 +280,9 @@ def dynamic_law(d: Derivation, kin: Kinematic) -> ControlLaw:
     e_u = us_m - ud
     Zdot = sk.Zfield
     ud_dot = (ud.jacobian(zs) * Zdot + ud.diff(t) + ud.jacobian(e_w) * e_u)
+    if part.rates:  # inputs that move with t (a reference): their chain-rule terms
+        r_syms = [sym for sym, _ in part.rates]
+        ud_dot = ud_dot + ud.jacobian(r_syms) * sp.Matrix([rate for _, rate in part.rates])
     u_r = ud - Lam * ew
     ur_dot = ud_dot - Lam * e_u
     s = e_u + Lam * ew
@@ -299,7 +309,8 @@ def dynamic_law(d: Derivation, kin: Kinematic) -> ControlLaw:
                       ur_dot=ur_dot, s=s, sliding=sliding, Bplus=Bplus,
                       phis=phis, theta_hat_dot=theta_hat_dot, V2=simp(V2),
                       switching=ct.switching, adaptation=ct.adaptation, Phi_z=Phi_z,
-                      Y0_z=Y0_z, Bplus_z=Bplus_z, plant_z=plant_z, kinematic=kin)
+                      Y0_z=Y0_z, Bplus_z=Bplus_z, plant_z=plant_z, kinematic=kin,
+                      inputs=part.inputs)
 
 
 def _adaptation(d: Derivation, g: Gains, phis: tuple[sp.Symbol, ...],

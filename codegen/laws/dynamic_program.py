@@ -8,17 +8,12 @@ shared entries of p (τ limits, goal pose) are appended by :func:`codegen.laws.s
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import sympy as sp
 
 from codegen.laws.design import ChainedLoop, ControllerState, LawDesign, Let, Parameter
 from codegen.laws.dynamic import ControlLaw, theta_bounds
 from codegen.laws.shared import with_shared
 from codegen.model.regressor import base_value
-
-#: the runtime module of the layer's rules on p, shipped as ``_law.py``
-RUNTIME = Path(__file__).with_name("paper") / "runtime.py"
 
 _MEASURED = ("Z", "u")
 
@@ -35,11 +30,9 @@ def _col(stem: str, A: sp.Matrix) -> tuple[Let, tuple[sp.Symbol, ...]]:
     return Let(syms, A), syms
 
 
-def design_from(law: ControlLaw, kind: str | None = None, runtime: Path | None = None
-                ) -> LawDesign:
+def design_from(law: ControlLaw, kind: str | None = None) -> LawDesign:
     """The program of ``law`` (the pieces of :func:`~codegen.laws.dynamic.dynamic_law`),
-    as the law ``kind`` (default: the kinematic law's name) with the runtime module
-    ``runtime`` (default :data:`RUNTIME`)."""
+    as the law ``kind`` (default: the kinematic law's name)."""
     kin = law.kinematic
     d = law.derivation
     m, pt = len(d.v), len(d.theta)
@@ -96,8 +89,9 @@ def design_from(law: ControlLaw, kind: str | None = None, runtime: Path | None =
                      tau_limit=shared.tau_limit,
                      smooth_at_target=kin is None or kin.smooth_at_target,
                      chained=chained_loop, checks=shared.checks, switching=law.switching,
-                     reported=("s", "u_d"), runtime=runtime or RUNTIME,
-                     smoothing=_smoothed if law.switching == "sign" else None, detail=law)
+                     reported=("s", "u_d"),
+                     smoothing=_smoothed if law.switching == "sign" else None, detail=law,
+                     inputs=law.inputs)
 
 
 def _monitor(law: ControlLaw, s: sp.Matrix) -> tuple[Let, ...]:
@@ -120,8 +114,8 @@ def _smoothed(des: LawDesign) -> LawDesign:
     phi = law.gains.phi
     sliding = law.sliding.replace(sp.sign, lambda a: sp.tanh(a / phi))
     smooth = design_from(ControlLaw(**{**law.__dict__, "sliding": sliding,
-                                       "switching": "tanh"}), des.kind, des.runtime)
+                                       "switching": "tanh"}), des.kind)
     return smooth
 
 
-__all__ = ["RUNTIME", "design_from"]
+__all__ = ["design_from"]

@@ -27,13 +27,14 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from codegen.errors import ArgumentError
+from codegen.rules import Declared, ParameterRules, Rule
 
 if TYPE_CHECKING:
     from codegen.laws.design import LawDesign
+    from codegen.laws.dynamic import Kinematic
     from codegen.model.derive import Derivation
     from codegen.spec.tree import TreeReader
 
@@ -41,7 +42,8 @@ if TYPE_CHECKING:
 GROUP = "nhcodegen.laws"
 #: the bundled laws (also declared in pyproject's entry points): name → "module:attribute"
 BUILTIN = {"paper": "codegen.laws.paper:PLUGIN",
-           "homogeneous": "codegen.laws.homogeneous:PLUGIN"}
+           "homogeneous": "codegen.laws.homogeneous:PLUGIN",
+           "tracking": "codegen.laws.tracking:PLUGIN"}
 
 
 @dataclass(frozen=True)
@@ -58,16 +60,27 @@ class LawPlugin:
       with the inner law's options (:func:`load_law`);
     - ``gains``: the runtime parameter names (or name stems such as ``hom_``) the law
       adds to p, for display; the design refuses a known constant that takes one;
-    - ``runtime``: the law's static runtime module shipped as ``_law.py``, for a design
-      that names none itself.
+    - ``families``: (family, name prefix) of the law's own gain families in p, e.g.
+      ``("example", "ex_")``, and ``rules``: the law's rule-book declarations on them
+      (:class:`codegen.rules.Declared`, e.g. ``example.positive``); the law stage expands
+      them with the bundled rules into the one table that the Python package, the C
+      library and the FMU check (``LawDesign.rules``);
+    - ``requires``: the ``[controller]`` keys the law needs beyond the dynamic layer's
+      (the paper law: ``k_u``); another law may leave them out;
+    - ``kinematic(options)``: the law's :class:`~codegen.laws.dynamic.Kinematic` for the
+      dynamic layer (None: the law is not built on it), so that another law can wrap it:
+      the tracking law hands over to it (:mod:`codegen.laws.tracking`).
     """
 
     name: str
     design: Callable[[Derivation, Any], LawDesign]
     read_spec: Callable[[TreeReader, dict], Any] | None = None
     gains: tuple[str, ...] = ()
-    runtime: Path | None = None
     summary: str = ""
+    families: tuple[tuple[str, str], ...] = ()
+    rules: tuple[Declared, ...] = ()
+    requires: tuple[str, ...] = ()
+    kinematic: Callable[[Any], Kinematic] | None = None
 
     def options(self, rd: TreeReader, table: dict) -> Any:
         """The options of this law from the ``[controller]`` table (None without a reader)."""
@@ -120,10 +133,17 @@ def design_law(d: Derivation, kind: str | None = None) -> LawDesign:
     name = ct.law if kind is None else kind
     plugin = load_law(name)
     des = plugin.design(d, ct.law_options if name == ct.law else None)
-    if des.runtime is None and plugin.runtime is not None:  # the plug-in's declared module
-        des = dataclasses.replace(des, runtime=plugin.runtime)
-    return des
+    return dataclasses.replace(des, rules=rule_table(des, plugin))
 
 
-__all__ = ["BUILTIN", "GROUP", "LawPlugin", "design_law", "known_laws", "load_law",
+def rule_table(des: LawDesign, plugin: LawPlugin) -> tuple[Rule, ...]:
+    """The rule book's table on the p of ``des``: the bundled declarations and the
+    plug-in's own over the families found by name (:class:`codegen.rules.ParameterRules`)."""
+    d = des.derivation
+    book = ParameterRules(des.parameter_names, len(d.spec.known), len(d.v), len(d.theta),
+                          dict(plugin.families))
+    return book.table(d.spec.controller.tau_max, plugin.rules)
+
+
+__all__ = ["BUILTIN", "GROUP", "LawPlugin", "design_law", "known_laws", "load_law", "rule_table",
            "unknown_law_problem"]

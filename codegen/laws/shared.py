@@ -5,7 +5,8 @@ the entries of p that belong to no one law, in a fixed order (the law's entries 
 their indices): ``tau_limit<i>`` from ``[controller] tau_limit`` (τ clipped with
 anti-windup, :attr:`~codegen.laws.design.LawDesign.tau_limit`), then the goal pose
 ``goal_<key>`` of a spec with planar symmetry (:mod:`codegen.laws.goal`), whose checks
-join the law's. It also refuses a p with two entries of one name (a known constant that
+join the law's, and for such a spec the tracking law's ``track_k1``, ``track_a``,
+``track_eps`` (:mod:`codegen.laws.tracking.gains`). It also refuses a p with two entries of one name (a known constant that
 takes the name of a plug-in law's gain).
 """
 
@@ -18,6 +19,7 @@ import sympy as sp
 from codegen.errors import SpecError
 from codegen.laws.design import Parameter
 from codegen.laws.goal import GoalFrame, goal_frame
+from codegen.laws.tracking.gains import track_parameters
 from codegen.model.derive import Derivation
 from codegen.model.reduction import Check
 from codegen.spec.names import Gain
@@ -49,6 +51,9 @@ def with_shared(d: Derivation, params: tuple[Parameter, ...], checks: tuple[Chec
     if goal is not None:
         params += goal.parameters
         checks += goal.checks
+        # the tracking law's gains (codegen.laws.tracking), last: the package's step and
+        # step_ref take one p, and every earlier index stays
+        params += track_parameters()
     seen: set[str] = set()
     for par in params:
         if par.name in seen:

@@ -146,6 +146,18 @@ class Derivation:
         """The verification table: check, result, how established."""
         return report_table(self.checks)
 
+    def to_json(self) -> dict:
+        """The verification as a JSON-ready document (``verify --json``): ``model``,
+        ``ok`` and ``checks``, one row per check (:func:`check_rows`)."""
+        return {"model": self.spec.name, "ok": self.ok, "checks": check_rows(self.checks)}
+
+
+def check_rows(checks: Sequence[Check]) -> list[dict]:
+    """``checks`` as plain rows: ``name``, ``ok``, ``how`` and ``detail`` (the columns of
+    :func:`report_table`), and ``warning`` where a check has one."""
+    return [{"name": c.name, "ok": bool(c.ok), "how": c.how, "detail": c.detail,
+             **({"warning": c.warning} if c.warning else {})} for c in checks]
+
 
 def report_table(checks: Sequence[Check]) -> str:
     """The verification table of ``checks``: check, result, how established (detail)."""
@@ -153,7 +165,8 @@ def report_table(checks: Sequence[Check]) -> str:
     lines = [f"{'check':<{w}}  result  how established"]
     for c in checks:
         lines.append(f"{c.name:<{w}}  {'ok' if c.ok else 'FAILED':<6}  {c.how}"
-                     + (f"  ({c.detail})" if c.detail else ""))
+                     + (f"  ({c.detail})" if c.detail else "")
+                     + (f"  warning: {c.warning}" if c.warning else ""))
     return "\n".join(lines)
 
 

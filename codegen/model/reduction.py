@@ -28,12 +28,14 @@ from codegen.symbolic.derivative import Differentiator
 
 @dataclass(frozen=True)
 class Check:
-    """One verified property: name, outcome, how it was established, and a detail."""
+    """One verified property: name, outcome, how it was established, and a detail; a
+    ``warning`` is something the user should act on that does not fail the check."""
 
     name: str
     ok: bool
     how: str
     detail: str = ""
+    warning: str = ""
 
 
 @dataclass(frozen=True)

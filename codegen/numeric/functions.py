@@ -26,6 +26,7 @@ from codegen.numeric.catalogue import (
 )
 from codegen.numeric.chained_loop import chained_layout, chained_loop_steps, q_of_xz
 from codegen.numeric.closed_loop import clamp, closed_loop_steps, solve_small
+from codegen.numeric.plan_functions import plan_functions
 from codegen.numeric.translate import frame_q, run_program, translator
 from codegen.symbolic.to_casadi import Translator
 
@@ -73,10 +74,16 @@ class CasadiModel:
 
 
 def controller(des: LawDesign, t: ca.SX, q: ca.SX, v: ca.SX, states: Mapping[str, ca.SX],
-               p: ca.SX, theta: ca.SX | None = None) -> dict[str, ca.SX]:
-    """The law's outputs at measured (t, q, v); with θ also its monitor (V)."""
+               p: ca.SX, theta: ca.SX | None = None,
+               inputs: Mapping[str, ca.SX] | None = None) -> dict[str, ca.SX]:
+    """The law's outputs at measured (t, q, v); with θ also its monitor (V). ``inputs``
+    binds the law's runtime inputs (:attr:`LawDesign.inputs`, e.g. ``x_ref``) by name."""
     tr = translator(des, frame_q(des, q, p), v, p, theta)
     tr.table[des.t] = t
+    for name, syms in des.inputs:
+        if inputs is None or name not in inputs:
+            raise ValueError(f"the law {des.kind!r} needs the runtime input {name!r}")
+        tr.table.update({s: inputs[name][i] for i, s in enumerate(syms)})
     for st in des.states:
         tr.table.update({s: states[st.name][i] for i, s in enumerate(st.symbols)})
     run_program(des.program, tr)
@@ -119,6 +126,27 @@ def plant(des: LawDesign, q: ca.SX, v: ca.SX, tau: ca.SX, dist: ca.SX, theta: ca
     return ca.mtimes(S, v), vdot
 
 
+def plant_rk4(f: ca.Function, args: list[ca.SX], prefix: str) -> ca.Function:
+    """One classical RK4 step of ``h`` of the plant (6)-(7), τ and d held over the step:
+    (q_next, v_next) from (q, v, tau, d, theta, p, h), the package's ``Plant.rk4`` in one
+    compiled call. ``f`` is the ``plant`` function, ``args`` its inputs."""
+    q, v, tau, dist, th, P = args
+    h = ca.SX.sym("h")
+
+    def rhs(qq: ca.SX, vv: ca.SX) -> tuple[ca.SX, ca.SX]:
+        qdot, vdot = f(qq, vv, tau, dist, th, P)
+        return qdot, vdot
+
+    k1q, k1v = rhs(q, v)
+    k2q, k2v = rhs(q + h / 2 * k1q, v + h / 2 * k1v)
+    k3q, k3v = rhs(q + h / 2 * k2q, v + h / 2 * k2v)
+    k4q, k4v = rhs(q + h * k3q, v + h * k3v)
+    return _function(f"{prefix}_plant_rk4", [q, v, tau, dist, th, P, h],
+                     [q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
+                      v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)],
+                     ["q", "v", "tau", "d", "theta", "p", "h"], ["q_next", "v_next"])
+
+
 def state_layout(des: LawDesign) -> StateLayout:
     """x = [q, v, controller states…] and y = [Z, u, τ, V] (the sampled outputs)."""
     d = des.derivation
@@ -140,13 +168,18 @@ def symbols(des: LawDesign) -> Symbols:
                    states={st.name: ca.SX.sym(st.name, len(st.symbols)) for st in des.states})
 
 
-def build_casadi(des: LawDesign, prefix: str) -> CasadiModel:
-    """All functions of the generated package, as CasADi SX graphs."""
+def build_casadi(des: LawDesign, prefix: str, reference: LawDesign | None = None
+                 ) -> CasadiModel:
+    """All functions of the generated package, as CasADi SX graphs; with ``reference``
+    (the tracking law around ``des``'s, same p and states) also ``step_ref``."""
     d = des.derivation
     sy = symbols(des)
     layout = state_layout(des)
     fns = model_functions(des, sy, prefix)
     fns.update(law_functions(des, sy, prefix))
+    fns.update(plan_functions(des, sy.q, sy.p, prefix, _function))  # the planner (issue 26)
+    if reference is not None:
+        fns["step_ref"] = reference_step(reference, des, sy, prefix)
     fns["spec_info"] = spec_info_function(prefix, d.spec.sha256, d.spec.controller.tau_max)
     sim_step, sim_sampled = closed_loop_steps(des, layout, prefix, controller, plant,
                                               _function)
@@ -200,6 +233,7 @@ def model_functions(des: LawDesign, sy: Symbols, prefix: str) -> dict[str, ca.Fu
     fns["plant"] = _function(f"{prefix}_plant", [q, v, tau, dist, th, P],
                              list(plant(des, q, v, tau, dist, th, P)),
                              ["q", "v", "tau", "d", "theta", "p"], ["qdot", "vdot"])
+    fns["plant_rk4"] = plant_rk4(fns["plant"], [q, v, tau, dist, th, P], prefix)
     base = ca.vertcat(*[tr(b.definition) for b in d.base]) if d.theta else ca.SX(0, 1)
     if des.goal is not None:  # the target pose g q* of the goal in p (codegen.laws.goal)
         fns["goal_q"] = _function(f"{prefix}_goal_q", [P], [tr.matrix(sp.Matrix(des.goal.world))],
@@ -233,20 +267,38 @@ def law_functions(des: LawDesign, sy: Symbols, prefix: str) -> dict[str, ca.Func
     return fns
 
 
-def step_function(des: LawDesign, sy: Symbols, prefix: str) -> ca.Function:
+def step_function(des: LawDesign, sy: Symbols, prefix: str, name: str = "step",
+                  inputs: Mapping[str, ca.SX] | None = None) -> ca.Function:
     """One fused controller step for the robot loop: τ and the next controller states
     (explicit Euler over dt, clamped into a state's bounds: the projection of θ̂), with a
-    status (:func:`step_status`)."""
+    status (:func:`step_status`). ``inputs``: the law's runtime inputs, taken after dt
+    (and checked for finiteness like the measured ones)."""
     dt = ca.SX.sym("dt")
-    c = controller(des, sy.t, sy.q, sy.v, sy.states, sy.p)
+    extra = dict(inputs or {})
+    c = controller(des, sy.t, sy.q, sy.v, sy.states, sy.p, inputs=extra)
     nxt = [clamp(sy.states[st.name] + dt * c[f"{st.name}_dot"], st.lower, st.upper)
            for st in des.states]
     names_in, names_out = step_names([st.name for st in des.states])
-    status = step_status(ca.vertcat(sy.t, sy.q, sy.v, dt), dt, ca.vertcat(c["tau"], *nxt))
+    status = step_status(ca.vertcat(sy.t, sy.q, sy.v, dt, *extra.values()), dt,
+                         ca.vertcat(c["tau"], *nxt))
     monitored = [c.get(k, ca.SX(0.0)) for k in MONITORED]
-    return _function(f"{prefix}_step",
-                     [sy.t, sy.q, sy.v, *[sy.states[st.name] for st in des.states], sy.p, dt],
-                     [c["tau"], *nxt, status, *monitored], names_in, names_out)
+    return _function(f"{prefix}_{name}",
+                     [sy.t, sy.q, sy.v, *[sy.states[st.name] for st in des.states], sy.p, dt,
+                      *extra.values()],
+                     [c["tau"], *nxt, status, *monitored], [*names_in, *extra], names_out)
+
+
+def reference_step(ref: LawDesign, des: LawDesign, sy: Symbols, prefix: str) -> ca.Function:
+    """``step_ref``: the fused step of the tracking law ``ref`` (around ``des``'s kinematic
+    law), inputs ``t, q, v, <states>, p, dt, x_ref, u_ref, du_ref`` and the outputs of
+    ``step``. Its p and states must be ``des``'s (one p for both steps)."""
+    if ref.parameter_names != des.parameter_names:
+        raise ValueError(f"step_ref: the tracking law's p {ref.parameter_names} is not the "
+                         f"step's {des.parameter_names}")
+    if [st.name for st in ref.states] != [st.name for st in des.states]:
+        raise ValueError("step_ref: the tracking law's controller states are not the step's")
+    inputs = {name: ca.SX.sym(name, len(syms)) for name, syms in ref.inputs}
+    return step_function(ref, sy, prefix, "step_ref", inputs)
 
 
 #: codes of the ``status`` output of the fused ``step`` (also the return codes of the

@@ -140,6 +140,8 @@ class ClosedLoopRun:
     parts: np.ndarray | None = None
     #: Z at every step (columns)
     Z: np.ndarray | None = None
+    #: the estimates that left the physical region and what to do (:func:`estimate_warning`)
+    warning: str = ""
 
     @property
     def rises(self) -> int:
@@ -204,7 +206,7 @@ class ClosedLoopRun:
                f"(44)), V2 (35) drops by at least {V2_DECREASE:g} of V2(0)")
         if self.diverged_at is not None:
             detail = f"the closed loop diverged at t = {self.diverged_at:.4g} s"
-            return Check("closed loop: V (40) decreases", False, how, detail)
+            return Check("closed loop: V (40) decreases", False, how, detail, self.warning)
         rel = (self.V[0] - self.V[-1]) / abs(self.V[0]) if self.V[0] else 0.0
         detail = (f"V: {self.V[0]:.4g} -> {self.V[-1]:.4g} (relative decrease {rel:.3g}), "
                   f"rose over {self.rises} of {self.steps} steps, by {self.rise_fraction:.3g}"
@@ -213,7 +215,7 @@ class ClosedLoopRun:
         if not self.ok:
             detail += ("; failed: shorten dt (see the step-size check), retune the gains or "
                        "lengthen the horizon")
-        return Check("closed loop: V (40) decreases", self.ok, how, detail)
+        return Check("closed loop: V (40) decreases", self.ok, how, detail, self.warning)
 
 
 def _run_arrays(cm: CasadiModel, case: Case, dt: float, N: int, chunk: int
@@ -258,7 +260,47 @@ def closed_loop_run(d: Derivation, law: LawDesign, cm: CasadiModel, T: float | N
                       for a in f(ca.DM(np.arange(k) * dt).T, X, case.theta, case.p))
     Z = np.asarray(cm.functions["Z"].map(k)(X[:cm.n], case.p))
     return ClosedLoopRun(T=T, dt=dt, steps=N, V=V, diverged_at=diverged,
-                         parts=np.vstack([V2, Vs, Vth]), Z=Z)
+                         parts=np.vstack([V2, Vs, Vth]), Z=Z,
+                         warning=estimate_warning(d, cm, X, dt))
+
+
+def estimate_warning(d: Derivation, cm: CasadiModel, X: np.ndarray, dt: float) -> str:
+    """Which estimates θ̂ of base parameters that must be positive (a mass, an inertia:
+    :func:`~codegen.model.regressor.must_be_positive`) went below zero over the run ``X``
+    (states at every step, columns), and the remedy: where the spec gives bounds in
+    [parameters.unknown], the projection (``[controller] adaptation = "projection"``)
+    that keeps the estimates within them. Empty when every estimate stayed physical."""
+    from codegen.model.regressor import must_be_positive
+
+    try:
+        rows = cm.layout.x.slice("theta_hat")
+    except KeyError:  # a law without estimates
+        return ""
+    th = X[rows]
+    bad = []
+    for k, b in enumerate(d.base):
+        if k < th.shape[0] and th.shape[1] and must_be_positive(b, d.spec) \
+                and np.nanmin(th[k]) < 0:
+            i = int(np.nanargmin(th[k]))
+            bad.append(f"{b.symbol} estimate {th[k, i]:.4g} at t = {i * dt:.4g} s")
+    if not bad:
+        return ""
+    return f"estimates left the physical region in this run ({', '.join(bad)}); " + \
+        _remedy(d)
+
+
+def _remedy(d: Derivation) -> str:
+    """What keeps the estimates physical, by what the spec already has."""
+    spec = d.spec
+    if spec.controller.adaptation == "projection":
+        return ('adaptation = "projection" is on, but these estimates have no lower bound or '
+                "one below zero: give their physical parameters lower bounds >= 0 in "
+                "[parameters.unknown]")
+    if any(p.lower is not None or p.upper is not None for p in spec.unknown):
+        return ("the spec gives bounds in [parameters.unknown]: [controller] adaptation = "
+                '"projection" keeps the estimates within them')
+    return ('use [controller] adaptation = "projection" with lower bounds in '
+            "[parameters.unknown] to keep the estimates physical")
 
 
 @dataclass(frozen=True)

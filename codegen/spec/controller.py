@@ -7,15 +7,13 @@ whose size is only checked once the parameters are lumped, by the control-law st
 
 from __future__ import annotations
 
-import importlib.util
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
-from codegen.laws.registry import known_laws, load_law, unknown_law_problem
+from codegen.laws.registry import LawPlugin, known_laws, load_law, unknown_law_problem
+from codegen.rules import RULES, Family, broken, estimate_rules, expand
 from codegen.spec.schema import (
     ADAPTATION,
     HEAT_KINDS,
@@ -30,22 +28,6 @@ from codegen.spec.tree import TreeReader, diag_or_matrix, finite_float
 __all__ = ["check_estimates", "read_controller", "rho_count_problem"]
 
 
-def _load_rule_book() -> ModuleType:
-    """The paper law's runtime rules (``codegen/laws/paper/runtime.py``, shipped as
-    ``_law.py``: needs only numpy), loaded from its file: importing it as
-    ``codegen.laws.paper.runtime`` would run the law packages, which import the model
-    stage, which reads specs."""
-    path = Path(__file__).resolve().parent.parent / "laws" / "paper" / "runtime.py"
-    spec = importlib.util.spec_from_file_location("codegen_spec_rule_book", path)
-    assert spec is not None and spec.loader is not None, path
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-#: the one rule book: the declarations every generated package checks p by
-_BOOK = _load_rule_book()
-RULES, Family, broken, expand = _BOOK.RULES, _BOOK.Family, _BOOK.broken, _BOOK.expand
 
 _CONTROLLER_KEYS = {"k_u", "rho", "c", "tau_max", "Lambda", "Gamma", "heat", "switching", "phi",
                     "adaptation", "sigma", "tau_limit", "kinematic", "homogeneous", "law"}
@@ -70,7 +52,9 @@ def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int, r: int,
                 raise rd.fail(k, f'gains of the {k} law need law = "{k}"')
             raise rd.fail(k, f"unknown key ({', '.join(sorted(_CONTROLLER_KEYS))})")
     _check_finite(rd, ct)
-    k_u = tuple(rd.vector(ct, "k_u", m) or ())
+    law, plugin = _read_law_name(rd, ct)
+    # k_u belongs to the paper's u_d (23): required by a law that declares it
+    k_u = tuple(rd.vector(ct, "k_u", m, required="k_u" in plugin.requires) or ())
     rho = _read_rho(rd, ct, m, lengths)
     c = rd.number(ct, "c")
     tau_max = rd.number(ct, "tau_max", 0.0, nonneg=True)
@@ -86,7 +70,7 @@ def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int, r: int,
         raise rd.fail("adaptation", f"must be one of {', '.join(ADAPTATION)}")
     sigma = rd.number(ct, "sigma", 0.0)
     tau_limit = tuple(rd.vector(ct, "tau_limit", r, required=False) or ())
-    law, law_options = _read_law(rd, ct)
+    law_options = plugin.options(rd, ct)
     # the homogeneous law's gains (for the rule book and metadata's "kinematic")
     kinematic = "homogeneous" if law == "homogeneous" else "paper"
     hom = law_options if isinstance(law_options, HomogeneousSpec) else HomogeneousSpec()
@@ -101,11 +85,11 @@ def read_controller(rd: TreeReader, data: dict, m: int, p: int, n: int, r: int,
                           law_options=law_options)
 
 
-def _read_law(rd: TreeReader, ct: dict) -> tuple[str, object]:
+def _read_law_name(rd: TreeReader, ct: dict) -> tuple[str, LawPlugin]:
     """``law``: the name of a registered control law (:mod:`codegen.laws.registry`; only
-    a registered law is loaded, nothing of the spec is imported) and its options from its
-    own table (``[controller.NAME]``). The older ``kinematic = "homogeneous"`` still means
-    ``law = "homogeneous"``, with a one-line note (FutureWarning)."""
+    a registered law is loaded, nothing of the spec is imported) and its plug-in, which
+    reads its own table (``[controller.NAME]``). The older ``kinematic = "homogeneous"``
+    still means ``law = "homogeneous"``, with a one-line note (FutureWarning)."""
     kinematic = ct.get("kinematic")
     if kinematic is not None and kinematic not in KINEMATIC:
         raise rd.fail("kinematic", f"must be one of {', '.join(KINEMATIC)}")
@@ -128,7 +112,7 @@ def _read_law(rd: TreeReader, ct: dict) -> tuple[str, object]:
         plugin = load_law(law)
     except (ImportError, AttributeError, ValueError) as exc:
         raise rd.fail("law", f"the law {law!r} cannot be loaded: {exc}") from None
-    return law, plugin.options(rd, ct)
+    return law, plugin
 
 
 def _read_rho(rd: TreeReader, ct: dict, m: int, lengths: tuple[int, ...] | None
@@ -236,7 +220,7 @@ def _numbers(val: object, key: str) -> list[tuple[str, float]]:
 def _check_finite(rd: TreeReader, ct: dict) -> None:
     """The rule book's finiteness rules (``k_u.finite``, ...) on the raw TOML numbers of
     the gains, before they are read."""
-    fams: dict[str, object] = {}
+    fams: dict[str, Family] = {}
     values: list[float] = []
     for gain in _GAIN_KEYS:
         found = _numbers(ct.get(gain), gain)
@@ -247,11 +231,11 @@ def _check_finite(rd: TreeReader, ct: dict) -> None:
 
 
 def _check_rules(rd: TreeReader, got: dict, tau_max: float) -> None:
-    """The rule book's rules (:data:`codegen.laws.paper.runtime.RULES`, the ones every
+    """The rule book's rules (:data:`codegen.rules.RULES`, the ones every
     generated package checks p by) on the gains read from ``[controller]``: the first
     broken one is refused naming its TOML key and the rule's id."""
     values: list[float] = []
-    fams: dict[str, object] = {}  # Family rows of the rule book
+    fams: dict[str, Family] = {}  # Family rows of the rule book
 
     def add(gain: str, keys: Sequence[str], vals: Sequence[float], n: int = 1,
             key: str | None = None, part: bool = False) -> None:
@@ -284,7 +268,7 @@ def check_estimates(rd: TreeReader, keys: Sequence[str], values: Sequence[float]
                     lower: Sequence[float | None], upper: Sequence[float | None]) -> None:
     """The rule book's rules on initial estimates θ̂(0) (``theta_hat0.in_bounds``: inside
     [lower, upper] where the spec gives them), as the generated packages check them."""
-    _refuse(rd, _BOOK.estimate_rules(keys, lower, upper), values)
+    _refuse(rd, estimate_rules(keys, lower, upper), values)
 
 
 def _refuse(rd: TreeReader, rules: Sequence, values: Sequence[float]) -> None:

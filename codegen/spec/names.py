@@ -58,17 +58,22 @@ _INTERNAL_PATTERN = re.compile(
 GAIN_NAMES = {"c", "phi", "sigma", "sliding_scale", "adapt_scale"}
 _GAIN_PATTERN = re.compile(
     r"^(k_u\d+|rho_\d+_\d+|Lambda_\d+_\d+|Gamma_\d+(_\d+)?|heat_(a|b|beta)\d+|tau_limit\d+"
-    r"|goal_\w+|hom_\w+)$")
+    r"|goal_\w+|hom_\w+|track_\w+)$")
 
 
 #: blocks of a saved run (``simulate --out``): ``t`` and ``V`` stand alone, the others
 #: have a column ``BLOCK.COMPONENT`` per component (codegen.tools.simulate.RESULT_KEYS)
 RESULT_BLOCKS = ("t", "q", "v", "Z", "u", "tau", "theta_hat", "e_w", "V")
+#: ... and those of a run with a plan or a reference (codegen.tools.simulate.TRACKING_KEYS)
+TRACKING_BLOCKS = ("q_ref", "q_error", "position_error")
 #: blocks of the FMUs' variables: runtime parameters ``p.NAME``, controller states
-#: ``state.NAME``, the plant's disturbance ``d.NAME`` and true parameters ``theta_true.NAME``
-FMU_BLOCKS = ("p", "state", "d", "theta_true")
+#: ``state.NAME``, the plant's disturbance ``d.NAME`` and true parameters ``theta_true.NAME``,
+#: the controller's reference inputs ``x_ref.x1``, ``u_ref.u1``, ``du_ref.du1`` (issue 26)
+FMU_BLOCKS = ("p", "state", "d", "theta_true", "x_ref", "u_ref", "du_ref")
+#: the controller FMU's inputs of their own (no block): its switch of the reference
+FMU_SWITCHES = ("use_reference",)
 #: every block name of a structured name: no coordinate or input may take one
-BLOCK_NAMES = frozenset(RESULT_BLOCKS + FMU_BLOCKS)
+BLOCK_NAMES = frozenset(RESULT_BLOCKS + TRACKING_BLOCKS + FMU_BLOCKS)
 
 
 def structured_names(blocks: dict[str, list[str] | None]) -> list[str]:
@@ -137,4 +142,6 @@ def name_problem(name: object, *, kind: str = "name") -> str | None:
     if kind == "bare" and name in BLOCK_NAMES:
         return (f"{shown} is a block name of the structured names BLOCK.NAME of saved runs "
                 "and FMUs; rename it")
+    if kind == "bare" and name in FMU_SWITCHES:
+        return f"{shown} is an input of the controller FMU; rename it"
     return None

@@ -22,6 +22,7 @@ from codegen.errors import SpecError
 from codegen.spec.controller import check_estimates, read_controller
 from codegen.spec.expr import parse_expr, parse_matrix
 from codegen.spec.families import family_help, family_member, family_text
+from codegen.spec.limits import read_limits
 from codegen.spec.names import name_problem
 from codegen.spec.schema import (
     ChainedSpec,
@@ -54,7 +55,7 @@ __all__ = [
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 TOP_KEYS = {"name", "summary", "description", "coordinates", "inputs", "parameters",
-            "dynamics", "constraints", "chained", "controller", "simulation"}
+            "dynamics", "constraints", "chained", "controller", "simulation", "limits"}
 
 
 # --------------------------------------------------------------------------------------
@@ -257,11 +258,13 @@ def parse_spec(data: dict, *, source: str, sha256: str = "") -> ModelSpec:
     lengths = tuple(len(c) for c in chained.chains) if chained.chains else None
     controller = read_controller(rd, data, m, len(unknown), n, len(decl.inputs), lengths)
     simulation = _parse_simulation(rd, data, n, m)
+    limits = read_limits(rd, data, tuple(decl.q), m, planar)
     return ModelSpec(
         name=name, source=source, sha256=sha256, summary=summary, q=q, angles=angles,
         qdot=qdot, inputs=tuple(decl.inputs), unknown=unknown, known=known, M=M, C=C,
         G=G, B=B, J=J, S=S, chained=chained, controller=controller, simulation=simulation,
-        planar=planar, coordinate_units=coordinate_units, input_units=input_units)
+        planar=planar, coordinate_units=coordinate_units, input_units=input_units,
+        limits=limits)
 
 
 def _read_header(rd: TreeReader, data: dict) -> tuple[str, str]:

@@ -13,6 +13,8 @@ import sympy as sp
 
 __all__ = [
     "ADAPTATION",
+    "DEFAULT_LATERAL_ACCELERATION",
+    "DEFAULT_SPEED",
     "HEAT_KINDS",
     "KINEMATIC",
     "SWITCHING",
@@ -20,6 +22,7 @@ __all__ = [
     "ControllerSpec",
     "HeatSpec",
     "HomogeneousSpec",
+    "Limits",
     "ModelSpec",
     "Planar",
     "SimulationSpec",
@@ -133,6 +136,36 @@ class ControllerSpec:
     law_options: object = None
 
 
+#: μ g with μ = 0.5 (rubber on a dry floor, conservatively) and g = 9.81 m/s²
+DEFAULT_LATERAL_ACCELERATION = 0.5 * 9.81
+#: the default speed bound of the position points [m/s]
+DEFAULT_SPEED = 1.0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """``[limits]`` (:mod:`codegen.spec.limits`): bounds of a planned motion, all positive
+    and finite.
+
+    ``coordinates``: (name, bound) of |q_i| (non-heading coordinates); ``relative``: (name,
+    previous heading, bound) of |previous − name|; ``velocities``: (name, bound) of |v_i|;
+    ``speed`` and ``lateral_acceleration`` of the position points.
+    """
+
+    coordinates: tuple[tuple[str, float], ...] = ()
+    relative: tuple[tuple[str, str, float], ...] = ()
+    velocities: tuple[tuple[str, float], ...] = ()
+    speed: float = DEFAULT_SPEED
+    lateral_acceleration: float = DEFAULT_LATERAL_ACCELERATION
+
+    def as_metadata(self) -> dict:
+        """The ``limits`` entry of metadata.json."""
+        return {"coordinates": {k: b for k, b in self.coordinates},
+                "relative": [[k, prev, b] for k, prev, b in self.relative],
+                "velocities": {k: b for k, b in self.velocities},
+                "speed": self.speed, "lateral_acceleration": self.lateral_acceleration}
+
+
 @dataclass(frozen=True)
 class SimulationSpec:
     """The default simulation case (NOTES item 8 for the unicycle)."""
@@ -175,6 +208,8 @@ class ModelSpec:
     #: defaults filled in by the reader, see :mod:`codegen.spec.units`); empty: the defaults
     coordinate_units: tuple[str, ...] = ()
     input_units: tuple[str, ...] = ()
+    #: ``[limits]``: the bounds a planned motion keeps (defaults without the table)
+    limits: Limits = field(default_factory=Limits)
 
     @property
     def n(self) -> int:

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import string
 from collections.abc import Sequence
+from typing import Any
 
 from codegen.escape import printable_ascii
 from codegen.spec.tree import TreeReader
 
 __all__ = ["ANGLE_UNIT", "INPUT_UNIT", "LENGTH_UNIT", "MAX_UNIT_LENGTH", "UNIT_CHARACTERS",
-           "default_units", "read_units"]
+           "default_units", "read_units", "velocity_units"]
 
 MAX_UNIT_LENGTH = 16  #: characters in one unit string
 #: what a unit may contain: ASCII letters and digits, space, a few signs, micro, ohm, ², ³
@@ -126,3 +127,31 @@ def read_units(rd: TreeReader, table: dict, section: str, names: Sequence[str],
         if problem:
             raise rd.fail(f"{section}.units.{key}", problem)
     return tuple(val.get(nm, d) for nm, d in zip(names, defaults, strict=True))
+
+
+def velocity_units(S: Any, q: Sequence[Any], angles: Sequence[Any],
+                   coordinate_units: Sequence[str]) -> list[str | None]:
+    """The unit of each velocity v_i of q̇ = S(q) v (6), read off S: a row j whose entry
+    S[j, i] is nonzero and dimensionless (a number, or a function of the angles only) gives
+    ``unit(q_j)/s``; None where no such row exists or two such rows disagree (an S that
+    carries a known constant, say a wheel radius, in every entry of the column).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> x, y, th = sp.symbols("x y theta")
+    >>> S = sp.Matrix([[sp.cos(th), 0], [sp.sin(th), 0], [0, 1]])
+    >>> velocity_units(S, [x, y, th], [th], ["m", "m", "rad"])
+    ['m/s', 'rad/s']
+    >>> R = sp.Symbol("R")
+    >>> velocity_units(sp.Matrix([[R * sp.cos(th)], [R * sp.sin(th)], [0]]), [x, y, th],
+    ...                [th], ["m", "m", "rad"])
+    [None]
+    """
+    free_ok = set(angles)
+    out: list[str | None] = []
+    for i in range(S.shape[1]):
+        found = {f"{coordinate_units[j]}/s" for j in range(len(q))
+                 if S[j, i] != 0 and S[j, i].free_symbols <= free_ok}
+        out.append(found.pop() if len(found) == 1 else None)
+    return out

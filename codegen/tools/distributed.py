@@ -6,7 +6,8 @@ the generated package by its path, so every worker must see the package director
 same path (a shared file system, or the same machine as with a ``LocalCluster``); the
 results equal the thread pool's bit for bit (``tests/test_distributed.py``).
 
-Example (two local worker processes)::
+``sweep --scheduler local`` (one worker process per core) or ``local:N`` starts a
+``LocalCluster`` here (:func:`cluster_executor`). Example (two local worker processes)::
 
     from distributed import Client, LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1) as cluster, Client(cluster) as c:
@@ -22,6 +23,8 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
+import os
+import re
 import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
@@ -29,19 +32,42 @@ from urllib.parse import urlsplit
 
 from codegen.errors import ArgumentError
 
-#: the one address form this tool connects to
-FORM = "expected tcp://HOST:PORT"
+#: the address forms ``--scheduler`` takes: a running scheduler, or a LocalCluster started here
+FORM = "expected tcp://HOST:PORT, local or local:N"
+#: most worker processes ``local:N`` starts
+MAX_LOCAL_WORKERS = 256
+_LOCAL = re.compile(r"local(?::([0-9]{1,4}))?")
 #: schemes Dask knows that ``sweep --scheduler`` does not support (security, transport)
 UNSUPPORTED_SCHEMES = ("tls", "inproc", "ucx", "ucxx", "ws", "wss")
 #: seconds without a worker after which one line on stderr says so (the wait goes on)
 NO_WORKERS_AFTER = 30.0
 
 
+def local_workers(address: str) -> int | None:
+    """The worker processes of ``local`` (one per core) or ``local:N`` (N in 1 ..
+    :data:`MAX_LOCAL_WORKERS`); None for another address. ArgumentError naming
+    ``scheduler`` for a ``local:`` address with a bad N."""
+    if address != "local" and not address.startswith("local:"):
+        return None
+    m = _LOCAL.fullmatch(address)
+    if m is None:
+        n = 0  # local:two, local:-1, local:
+    else:
+        n = int(m.group(1)) if m.group(1) is not None else (os.cpu_count() or 1)
+    if not 0 < n <= MAX_LOCAL_WORKERS:
+        raise ArgumentError("scheduler", f"malformed address {ascii(address[:80])}: local:N "
+                            f"needs N workers, 1 to {MAX_LOCAL_WORKERS}; {FORM}")
+    return n
+
+
 def check_address(address: object) -> str:
-    """``address`` if it is ``tcp://HOST:PORT`` (PORT 1-65535), else ArgumentError naming
-    ``scheduler``: a malformed address, or a Dask scheme this tool does not support."""
+    """``address`` if it is ``tcp://HOST:PORT`` (PORT 1-65535), ``local`` or ``local:N``
+    (:func:`local_workers`), else ArgumentError naming ``scheduler``: a malformed address,
+    or a Dask scheme this tool does not support."""
     shown = ascii(address) if not isinstance(address, str) or len(address) <= 80 \
         else ascii(address[:80]) + "..."
+    if isinstance(address, str) and local_workers(address) is not None:
+        return address
     if not isinstance(address, str) or "://" not in address:
         raise ArgumentError("scheduler", f"malformed address {shown}: {FORM}")
     scheme = address.split("://", 1)[0].lower()
@@ -109,8 +135,14 @@ def cluster_executor(address: str, timeout: float = 10.0,
                      no_workers_after: float = NO_WORKERS_AFTER
                      ) -> Iterator[tuple[Executor, int]]:
     """An executor on the Dask scheduler at ``address`` and its number of worker threads
-    (waiting for a first worker, see :func:`wait_for_workers`)."""
+    (waiting for a first worker, see :func:`wait_for_workers`). ``local`` or ``local:N``
+    starts a ``LocalCluster`` of one-thread worker processes here, closed on exit."""
     check_scheduler(address)
+    n = local_workers(address)
+    if n is not None:
+        with _local_cluster(n) as cluster:
+            yield cluster
+        return
     from distributed import Client
 
     try:
@@ -124,5 +156,24 @@ def cluster_executor(address: str, timeout: float = 10.0,
         client.close()
 
 
-__all__ = ["FORM", "NO_WORKERS_AFTER", "UNSUPPORTED_SCHEMES", "check_address",
-           "check_scheduler", "cluster_executor", "wait_for_workers"]
+@contextlib.contextmanager
+def _local_cluster(n: int) -> Iterator[tuple[Executor, int]]:
+    """A LocalCluster of ``n`` worker processes (one thread each, no dashboard) and an
+    executor on it; both closed on exit. The workers import the package by its path."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    except (OSError, TimeoutError, RuntimeError) as exc:  # no port, no process
+        raise ArgumentError("scheduler", f"cannot start a LocalCluster of {n} workers: "
+                            f"{exc}") from None
+    with cluster, Client(cluster) as client:
+        yield client.get_executor(), n
+
+
+__all__ = ["FORM", "MAX_LOCAL_WORKERS", "NO_WORKERS_AFTER", "UNSUPPORTED_SCHEMES",
+           "check_address", "check_scheduler", "cluster_executor", "local_workers",
+           "wait_for_workers"]

@@ -13,23 +13,40 @@ SHOWABLE = ("S", "T1", "T2", "Psi", "Z", "M1", "C1", "G1", "B1", "M3", "C3", "G3
             "Y0", "theta", "u_d", "tau", "domain")
 
 
-def models_table() -> str:
-    """One line per bundled model: n, m, chains, unknown parameters, summary; then one line
-    per model family (``trailers:K``), its sizes as formulas in K (no member is loaded)."""
+def models_json() -> dict:
+    """The bundled models and model families (``models --json``): ``models``, one entry
+    per model (name, n, m, chained, unknown, summary), and ``families``, one per family
+    (``trailers:K``) with its sizes as formulas in K and the range of K (no member is
+    loaded)."""
     from codegen.spec.families import FAMILIES
 
-    rows = [("name", "n", "m", "chained", "unknown", "summary")]
+    models = []
     for name in list_models():
         s = load_model(name)
         if s.chained.chains:
             ch = "+".join(str(len(c) + 1) for c in s.chained.chains)
         else:
             ch = "h1,h2" if s.chained.kind == "h" else "auto"
-        rows.append((name, str(s.n), str(s.m), ch,
-                     ",".join(p.symbol.name for p in s.unknown), s.summary))
-    for fam, (lo, hi, _, what) in FAMILIES.items():
-        rows.append((f"{fam}:K", "K+3", "2", "h1,h2", "m0,I0,m_i,I_i",
-                     f"K = {lo}..{hi}: {what}"))
+        models.append({"name": name, "n": s.n, "m": s.m, "chained": ch,
+                       "unknown": [p.symbol.name for p in s.unknown], "summary": s.summary})
+    families = [{"name": f"{fam}:K", "K": [lo, hi], "n": "K+3", "m": "2", "chained": "h1,h2",
+                 "unknown": ["m0", "I0", "m_i", "I_i"], "summary": what}
+                for fam, (lo, hi, _, what) in FAMILIES.items()]
+    return {"models": models, "families": families}
+
+
+def models_table() -> str:
+    """One line per bundled model: n, m, chains, unknown parameters, summary; then one line
+    per model family (``trailers:K``), its sizes as formulas in K (no member is loaded)."""
+    doc = models_json()
+    rows = [("name", "n", "m", "chained", "unknown", "summary")]
+    for r in doc["models"]:
+        rows.append((r["name"], str(r["n"]), str(r["m"]), r["chained"],
+                     ",".join(r["unknown"]), r["summary"]))
+    for r in doc["families"]:
+        lo, hi = r["K"]
+        rows.append((r["name"], r["n"], r["m"], r["chained"], ",".join(r["unknown"]),
+                     f"K = {lo}..{hi}: {r['summary']}"))
     w = [max(len(r[i]) for r in rows) for i in range(5)]
     return "\n".join("  ".join(r[i].ljust(w[i]) for i in range(5)) + "  " + r[5] for r in rows)
 

@@ -1,7 +1,9 @@
 """Reading back a run that :func:`codegen.tools.simulate.save_result` wrote (.npz or
 .csv), refusing a damaged file in one line: metadata naming a column the file lacks, a row
 count other than the metadata's ``rows`` (a CSV cut at a line boundary), npz columns of
-unequal length, text that is no number."""
+unequal length, text that is no number. The run comes back as the type a generated
+package's ``simulate`` returns: ``SimResult``, from the file every package ships as
+``_result.py``."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from codegen.backends.python.shipped._result import SimResult
 from codegen.errors import SpecError, one_line
 
 
@@ -25,7 +28,7 @@ def _blocks(columns: list[str], data: dict[str, np.ndarray]) -> dict[str, np.nda
     return out
 
 
-def load_result(path: str | Path) -> dict:
+def load_result(path: str | Path) -> SimResult:
     """Read back what :func:`save_result` wrote.
 
     Parameters
@@ -35,14 +38,26 @@ def load_result(path: str | Path) -> dict:
 
     Returns
     -------
-    dict
-        The blocks of the result (``t``, ``q`` of shape (N + 1, n), ..., ``V``) as float
+    SimResult
+        The type a package's ``simulate`` returns (a dict whose keys are attributes too):
+        the blocks of the result (``t``, ``q`` of shape (N + 1, n), ..., ``V``) as float
         arrays, and ``meta``, the dict of :func:`result_metadata`.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, codegen
+    >>> from codegen.tools.simulate import ensure_package, import_package, save_result
+    >>> out = pathlib.Path(tempfile.mkdtemp())
+    >>> pkg = import_package(ensure_package("unicycle", out=out))
+    >>> saved = save_result(pkg.simulate(T=0.01), out / "run.npz", pkg.metadata)
+    >>> run = codegen.load_result(saved)
+    >>> type(run).__name__, run.model, run.q.shape
+    ('SimResult', 'unicycle', (11, 3))
     """
     path = Path(path)
     try:
         if path.suffix == ".npz":
-            return _load_npz(path)
+            return _result(_load_npz(path))
         with open(path, encoding="utf-8", newline="") as fh:
             lines = fh.read().splitlines()
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # not a result file
@@ -65,7 +80,14 @@ def load_result(path: str | Path) -> dict:
         raise SpecError(str(path), "", f"a value is not a number ({exc})") from None
     _check_rows(path, rec, len(body))
     data = {c: body[:, j] for j, c in enumerate(rows[0])}
-    return {**_blocks(rows[0], data), "meta": rec}
+    return _result({**_blocks(rows[0], data), "meta": rec})
+
+
+def _result(blocks: dict) -> SimResult:
+    """The blocks read back as the package's result type, named by the metadata's model."""
+    meta = blocks.get("meta")
+    model = meta.get("model") if isinstance(meta, dict) else None
+    return SimResult(blocks, model=model if isinstance(model, str) else "")
 
 
 def _meta_record(path: Path, text: str) -> dict:

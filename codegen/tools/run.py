@@ -9,15 +9,18 @@ from typing import Any
 from codegen.tools.simulate import ensure_package, import_package
 
 
-def simulate(target: str | Path, *, out: str | Path = "generated", **options: Any) -> dict:
+def simulate(target: str | Path, *, out: str | Path | None = None, **options: Any) -> Any:
     """Simulate the closed loop of ``target`` (a bundled model name, a spec file or a
     generated package directory) with the package's ``simulate(**options)``.
 
     The package comes from :func:`~codegen.tools.simulate.ensure_package`: an existing
-    package as it is; for a spec, ``OUT/NAME`` regenerated unless it is up to date. The
+    package as it is; for a spec, ``OUT/NAME`` regenerated unless it is up to date, where
+    OUT defaults to the per-user cache :func:`~codegen.tools.simulate.cache_dir` (never
+    ``./generated``: that is the CLI's ``--gen-dir`` default). The
     options are those of the generated ``simulate`` (``T``, ``dt``, ``q0``/``Z0``, ``v0``,
     ``theta``, ``disturbance``, ``seed``, ``p``, ``sampled``, ``theta_hat0``); the result
-    holds the arrays ``t, q, v, Z, u, tau, theta_hat, e_w, V``.
+    is the package's ``SimResult`` (a dict, its keys also attributes) holding the arrays
+    ``t, q, v, Z, u, tau, theta_hat, e_w, V``.
 
     Examples
     --------

@@ -22,6 +22,9 @@ from codegen.errors import SpecError
 from codegen.tools.result_io import load_result  # noqa: F401  (re-exported: its home)
 
 RESULT_KEYS = ("t", "q", "v", "Z", "u", "tau", "theta_hat", "e_w", "V")
+#: the columns a run with a plan or a reference saves too (issue 26), when it has them:
+#: the reference's q (``q_ref.NAME``), q − q_ref (``q_error.NAME``), the position error
+TRACKING_KEYS = ("q_ref", "q_error", "position_error")
 
 #: How ``simulate``/``sweep`` (:func:`ensure_package`) read their TARGET.
 TARGET_RULES = (
@@ -154,10 +157,21 @@ def library_sha256(pkg: str | Path, name: str) -> str | None:
     return sha256_from_info(info()["sha256"])
 
 
-def ensure_package(target: str | Path, out: str | Path = "generated",
+def cache_dir() -> Path:
+    """Where the Python API generates packages when no ``out`` is given: the per-user cache
+    ``$XDG_CACHE_HOME/nhcodegen`` (an absolute ``XDG_CACHE_HOME``, as the XDG base
+    directory specification requires), else ``~/.cache/nhcodegen``; never the caller's
+    working directory (the CLI's ``--gen-dir`` defaults to ``generated`` instead)."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "nhcodegen"
+
+
+def ensure_package(target: str | Path, out: str | Path | None = None,
                    progress: Callable[[str], None] | None = None) -> Path:
     """The package directory for TARGET by :data:`TARGET_RULES`: an existing package as it
-    is; for a spec its package in OUT/NAME, regenerated unless it is up to date.
+    is; for a spec its package in OUT/NAME, regenerated unless it is up to date (OUT None:
+    :func:`cache_dir`).
 
     Without a C compiler (:func:`c_compiler`) a package of the same spec and generator
     that has no compiled library is up to date (a regeneration could not compile it
@@ -186,7 +200,8 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
         # a bare word that is no bundled model and no file: load_model names the bundled ones
         spec_file = p if p.exists() else str(target)
     spec = load_model(spec_file)
-    pkg = Path(out) / spec.name
+    out = Path(cache_dir() if out is None else out)
+    pkg = out / spec.name
     cc = c_compiler()
     if is_package_dir(pkg):
         try:
@@ -203,9 +218,9 @@ def ensure_package(target: str | Path, out: str | Path = "generated",
                 return pkg
     if cc is None:
         _warn_serialized(pkg, "generating the serialized package")
-        cfg = GenerateConfig(out=Path(out), build=BuildOptions(compile=False))
+        cfg = GenerateConfig(out=out, build=BuildOptions(compile=False))
     else:
-        cfg = GenerateConfig(out=Path(out))
+        cfg = GenerateConfig(out=out)
     return generate(spec, cfg, progress=progress).path
 
 
@@ -290,7 +305,8 @@ RESULT_FORMAT = "nhcodegen-result/1"
 
 #: the package metadata list that names the components of a block (else its state_layout)
 _COMPONENT_NAMES = {"q": "coordinates", "v": "velocities", "tau": "inputs",
-                    "theta_hat": "theta_names"}
+                    "theta_hat": "theta_names", "q_ref": "coordinates",
+                    "q_error": "coordinates"}
 
 
 def _components(block: str, width: int, meta: dict) -> list[str]:
@@ -324,13 +340,14 @@ def result_columns(res: dict, meta: dict | None = None) -> list[tuple[str, str, 
     Returns
     -------
     list of tuple
-        In the order ``RESULT_KEYS``, components in their order.
+        In the order ``RESULT_KEYS``, then those of ``TRACKING_KEYS`` the result has,
+        components in their order.
     """
     from codegen.spec.names import structured_names
 
     cols: list[tuple[str, str, int | None]] = []
     blocks: dict[str, list[str] | None] = {}
-    for k in RESULT_KEYS:
+    for k in (*RESULT_KEYS, *(k for k in TRACKING_KEYS if res.get(k) is not None)):
         a = np.asarray(res[k])
         if a.ndim == 1:
             cols.append((k, k, None))

@@ -515,15 +515,16 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float | None = None,
     workers : int, optional
         Threads of the own pool; also sizes the groups.
     batch : int, optional
-        Runs per group (one task each): default 32, or runs / workers when that is
-        smaller; 256 with ``engine="batched"``.
+        Runs per group (one task each): default 32 (256 with ``engine="batched"``), or
+        runs / workers or 1 % of the runs (at least 1) when that is smaller.
     engine : str
         One of :data:`ENGINES`.
     p : dict, optional
         Runtime parameter overrides (NAME → value) of every run, as ``simulate(p=...)``.
     progress : bool or callable, optional
         None or False: silent; True: a tqdm bar on stderr; a callable
-        ``progress(runs_finished, runs)`` is called as each group finishes.
+        ``progress(runs_finished, runs)`` is called as each group finishes (by default
+        a group is at most 1 % of the runs).
 
     Returns
     -------
@@ -558,9 +559,10 @@ def sweep(package: str | Path, runs: int = 1000, *, T: float | None = None,
     cases = draw_cases(pkg, runs, seed=seed, q_spread=q_spread, theta_spread=theta_spread,
                        p=pv)
     nworkers = workers or os.cpu_count() or 1
-    # groups of 32, fewer when that leaves a worker idle
+    # groups of 32, fewer when that leaves a worker idle, and at most 1 % of the runs: the
+    # progress (one report per group) then advances in steps of at most 1 %
     cap = 256 if engine == "batched" else 32
-    bsize = batch or max(1, min(cap, -(-runs // nworkers)))
+    bsize = batch or max(1, min(cap, -(-runs // nworkers), runs // 100))
     groups = [cases[k:k + bsize] for k in range(0, runs, bsize)]
     task = _batch_simd if engine == "batched" else _batch
     report, close = _reporter(progress, runs)

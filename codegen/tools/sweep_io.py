@@ -7,7 +7,8 @@ One document::
                   "workers", "executor", "p"},
      "interrupted": false, "runs_finished": 1000,
      "runs": 1000, "T": 30.0, "dt": 0.001, "seed": 0, "seconds": ..., "runs_per_second": ...,
-     "workers": 2, "diverged": 0, "unphysical": 0, "final_Z_norm": [...],
+     "workers": 2, "diverged": 0, "unphysical": 0, "final_Z_norm_median": ...,
+     "final_Z_norm_max": ...,
      "per_run": [{"index", "seed", "q0", "theta", "diverged", "unphysical",
                   "final_Z_norm", "max_tau", "V0", "V_end", "theta_hat_end"}, ...]}
 
@@ -15,7 +16,9 @@ One document::
 parameter overrides, ``batch`` the group size used) and the package they ran on;
 :func:`sweep_arguments` turns them back into the keyword arguments of
 :func:`codegen.tools.sweep.sweep`, which repeat the sweep number for number. The top-level
-``runs`` … ``final_Z_norm`` are the summary (``runs`` counts the runs in the file); each
+``runs`` … ``final_Z_norm_max`` are the summary (``runs`` counts the runs in the file; the
+median and max of |Z(T)| are over the runs that did not diverge, ``null`` if none; each
+run's own |Z(T)| is in ``per_run`` only); each
 ``per_run`` entry is one run in run order: ``index`` its run number, ``seed`` its
 disturbance seed, ``q0`` and ``theta`` the drawn initial configuration and true θ, then its
 outcome with θ̂(T) as ``theta_hat_end``. A sweep stopped by Ctrl-C has ``"interrupted":
@@ -91,8 +94,16 @@ def result_json(res: SweepResult) -> dict:
         "seed": res.meta.get("seed"), "seconds": res.seconds,
         "runs_per_second": _num(res.runs_per_second), "workers": res.workers,
         "diverged": int(res.diverged.sum()), "unphysical": int(res.unphysical.sum()),
-        "final_Z_norm": _num(res.final_Z_norm), "per_run": per_run(res),
+        **_z_summary(res), "per_run": per_run(res),
     }
+
+
+def _z_summary(res: SweepResult) -> dict:
+    """The median and max of |Z(T)| over the runs that did not diverge (``None`` if none)."""
+    z = np.asarray(res.final_Z_norm, dtype=float)[~np.asarray(res.diverged, dtype=bool)]
+    z = z[np.isfinite(z)]
+    return {"final_Z_norm_median": _num(np.median(z)) if z.size else None,
+            "final_Z_norm_max": _num(np.max(z)) if z.size else None}
 
 
 def sweep_arguments(doc: dict) -> dict:

@@ -3,7 +3,10 @@
 # Regenerate with: python -m codegen generate unicycle
 # SPDX-License-Identifier: MIT-0 (this generated file is yours: use it without conditions)
 # The standalone controller of unicycle: a static library target unicycle_controller (link it
-# with target_link_libraries) and the example unicycle_example.
+# with target_link_libraries), the shared library unicycle_controller_shared (the file
+# libunicycle_controller.so) and the example unicycle_example. `cmake --install BUILD --prefix P`
+# installs the header, both libraries, unicycle_controller.pc (pkg-config) and
+# unicycle_controllerConfig.cmake, so that find_package(unicycle_controller) finds them.
 cmake_minimum_required(VERSION 3.10)
 project(unicycle_controller C)
 set(CMAKE_C_STANDARD 99)
@@ -14,5 +17,16 @@ find_library(NH_LIBM m)
 if(NH_LIBM)
   target_link_libraries(unicycle_controller PUBLIC ${NH_LIBM})
 endif()
+add_library(unicycle_controller_shared SHARED unicycle_controller.c)
+set_target_properties(unicycle_controller_shared PROPERTIES OUTPUT_NAME unicycle_controller)
+target_include_directories(unicycle_controller_shared PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+if(NH_LIBM)
+  target_link_libraries(unicycle_controller_shared PRIVATE ${NH_LIBM})
+endif()
 add_executable(unicycle_example main.c)
 target_link_libraries(unicycle_example PRIVATE unicycle_controller)
+install(TARGETS unicycle_controller unicycle_controller_shared
+        ARCHIVE DESTINATION lib LIBRARY DESTINATION lib RUNTIME DESTINATION bin)
+install(FILES unicycle_controller.h DESTINATION include)
+install(FILES unicycle_controller.pc DESTINATION lib/pkgconfig)
+install(FILES unicycle_controllerConfig.cmake DESTINATION lib/cmake/unicycle_controller)

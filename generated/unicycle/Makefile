@@ -2,15 +2,25 @@
 # from model spec unicycle.toml (sha256 b5cb30a2d487c3c490ae982234c647833d7fd946bcf1df826dc4574dad3d5f22).
 # Regenerate with: python -m codegen generate unicycle
 # SPDX-License-Identifier: MIT-0 (this generated file is yours: use it without conditions)
-# The standalone controller of unicycle as a static library, and the example program.
-#   make            -> libunicycle_controller.a and unicycle_example
-#   make CC=arm-none-eabi-gcc CFLAGS="-O2 -mcpu=cortex-m4"   (cross-compile the library)
-#   make CFLAGS="-O2 -DUNICYCLE_REAL=float -fsingle-precision-constant"   (single precision)
+# The standalone controller of unicycle as a static and a shared library, and the example.
+#   make            -> libunicycle_controller.a, libunicycle_controller.so and unicycle_example
+#   make install PREFIX=$HOME/.local   (default /usr/local; DESTDIR for staging): the header,
+#                      both libraries, pkg-config's unicycle_controller.pc and CMake's
+#                      unicycle_controllerConfig.cmake (find_package(unicycle_controller))
+#   make CC=arm-none-eabi-gcc CFLAGS="-O2 -mcpu=cortex-m4" libunicycle_controller.a   (cross-compile)
+#   make CFLAGS="-O2 -DUNICYCLE_REAL=float -fsingle-precision-constant"   (single precision:
+#   libm's float functions, sinf, ...; the flag, GCC's and clang's, makes the double literals float)
 CC ?= cc
 CFLAGS ?= -O2 -std=c99 -Wall -Wextra -pedantic
 AR ?= ar
+PREFIX ?= /usr/local
+DESTDIR ?=
+# the shared library's soname (GNU ld, lld; empty it for a linker without -soname)
+SONAME ?= -Wl,-soname,libunicycle_controller.so
+LIBDIR = $(DESTDIR)$(PREFIX)/lib
+INCLUDEDIR = $(DESTDIR)$(PREFIX)/include
 
-all: libunicycle_controller.a unicycle_example
+all: libunicycle_controller.a libunicycle_controller.so unicycle_example
 
 unicycle_controller.o: unicycle_controller.c unicycle_controller.h
 	$(CC) $(CFLAGS) -c unicycle_controller.c -o $@
@@ -18,10 +28,29 @@ unicycle_controller.o: unicycle_controller.c unicycle_controller.h
 libunicycle_controller.a: unicycle_controller.o
 	$(AR) rcs $@ $^
 
+unicycle_controller.pic.o: unicycle_controller.c unicycle_controller.h
+	$(CC) $(CFLAGS) -fPIC -c unicycle_controller.c -o $@
+
+libunicycle_controller.so: unicycle_controller.pic.o
+	$(CC) $(CFLAGS) $(LDFLAGS) -shared $(SONAME) $^ -lm -o $@
+
+install: libunicycle_controller.a libunicycle_controller.so
+	mkdir -p $(INCLUDEDIR) $(LIBDIR)/pkgconfig $(LIBDIR)/cmake/unicycle_controller
+	cp unicycle_controller.h $(INCLUDEDIR)/
+	cp libunicycle_controller.a libunicycle_controller.so $(LIBDIR)/
+	cp unicycle_controller.pc $(LIBDIR)/pkgconfig/
+	cp unicycle_controllerConfig.cmake $(LIBDIR)/cmake/unicycle_controller/
+
+uninstall:
+	rm -f $(INCLUDEDIR)/unicycle_controller.h $(LIBDIR)/libunicycle_controller.a \
+	  $(LIBDIR)/libunicycle_controller.so $(LIBDIR)/pkgconfig/unicycle_controller.pc \
+	  $(LIBDIR)/cmake/unicycle_controller/unicycle_controllerConfig.cmake
+
 unicycle_example: main.c libunicycle_controller.a
-	$(CC) $(CFLAGS) main.c -L. -lunicycle_controller -lm -o $@
+	$(CC) $(CFLAGS) main.c libunicycle_controller.a -lm -o $@
 
 clean:
-	rm -f unicycle_controller.o libunicycle_controller.a unicycle_example
+	rm -f unicycle_controller.o unicycle_controller.pic.o libunicycle_controller.a \
+	  libunicycle_controller.so unicycle_example
 
-.PHONY: all clean
+.PHONY: all clean install uninstall

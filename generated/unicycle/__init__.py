@@ -11,11 +11,17 @@ Needs only numpy and casadi.
 - ``metadata``: names, chains, parameter vector layout, spec hash, generator version.
 - ``Controller(p=None, theta_hat0=None, goal=None)``: the controller loop of a real robot;
   ``ctl.last`` holds the monitored values of its last step.
-- ``Plant(p=None, theta=None).rhs(q, v, tau, d=None)``: (qdot, vdot) for your own integrator.
+- ``Plant(p=None, theta=None).rhs(q, v, tau, d=None)``: (qdot, vdot) for your own integrator
+  (``theta`` by name too, checked: each finite and positive); ``rk4`` one compiled step.
+- ``named_params(p=None)``, ``named_theta(theta=None)``: p and θ as dicts by name
+  (``params()`` is the vector).
 - ``simulate(q0, ...)``: the closed loop (fixed-step RK4) in compiled code.
+- ``plan(q0, goal, T=None, p=None)``: a rest-to-rest ``Trajectory`` to a goal pose inside
+  the chained form's domain and the spec's ``[limits]`` (``_planner.py``); ``q_from_X``:
+  T1⁻¹ by Newton (``_trajectory.py``).
 
 Every runtime parameter vector (``params``, ``Controller``, ``simulate``) must satisfy the
-rules the spec reader checks too, declared once in ``_law.py`` (``RULES``); a refusal
+rules the spec reader checks too, declared once in ``_rules.py`` (``RULES``); a refusal
 names the entry and the rule's id, e.g. ``parameter c: ... [c.gt_tau_max]``, the id the C
 library's ``NAME_controller_rule_id`` and the FMU's log report. The compiled
 library must report the spec sha256 of ``metadata.json``; otherwise the package loads it
@@ -29,12 +35,16 @@ The code is in ``_runtime.py``, the same file in every package: it reads this pa
 import sys as _sys
 
 # a package imported anew (regenerated, reloaded) loads its runtime anew, not a cached one
-for _part in ("_runtime", "_law", "_controller", "_plant"):
+for _part in ("_runtime", "_rules", "_result", "_named", "_controller", "_plant",
+              "_trajectory", "_planner"):
     _sys.modules.pop(f"{__name__}.{_part}", None)
 
 from ._runtime import *  # noqa: E402, F403 (functions, simulate, params, ...: __all__)
 from ._controller import Controller, Last  # noqa: E402, F401
 from ._plant import Plant  # noqa: E402, F401
+from ._named import PHYSICAL_NAMES, named_params, named_theta  # noqa: E402, F401
+from ._planner import plan  # noqa: E402, F401
+from ._trajectory import Point, Segment, Trajectory, q_from_X  # noqa: E402, F401
 from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and status codes)
     MAX_BYTES,
     N_P,
@@ -55,4 +65,5 @@ from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and sta
     __all__,
 )
 
-__all__ = [*__all__, "Controller", "Last", "Plant"]
+__all__ = [*__all__, "Controller", "Last", "Plant", "plan", "Trajectory", "Segment", "Point",
+           "q_from_X", "PHYSICAL_NAMES", "named_params", "named_theta"]

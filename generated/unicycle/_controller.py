@@ -37,6 +37,7 @@ from ._runtime import (
     _view,
     functions,
     goal_params,
+    metadata,
     params,
     port,
     theta_hat0_vector,
@@ -47,6 +48,10 @@ _TEXT_TYPES = (str, bytes, bytearray)
 _TEXT = frozenset((*_TEXT_TYPES, np.str_, np.bytes_))  # exact types: a cheap test per step
 _STEP_IN = [p["name"] for p in CATALOGUE["step"]["inputs"]]
 _STEP_OUT = [p["name"] for p in CATALOGUE["step"]["outputs"]]
+#: the step with a reference (a spec with planar symmetry): the step's ports, then the
+#: reference's ``x_ref``, ``u_ref``, ``du_ref`` (empty: the package has no ``step_ref``)
+_REF_IN = ([p["name"] for p in CATALOGUE["step_ref"]["inputs"]][len(_STEP_IN):]
+           if "step_ref" in CATALOGUE else [])
 #: the step's monitored outputs, read through ``Controller.last``: its ports after
 #: ``status``, as the generator's catalogue declares them (codegen.numeric.catalogue)
 MONITORED = tuple(_STEP_OUT[_STEP_OUT.index("status") + 1:])
@@ -92,13 +97,21 @@ class Controller:
     and used by the next ``reset()``. ``goal`` (a dict by coordinate name, or (x, y,
     heading); only for a spec with planar symmetry) moves the target pose; it may be
     assigned between steps. ``last`` holds the monitored values of the last step.
+
+    ``reference`` (a spec with planar symmetry): an object with ``reference(t) -> (goal,
+    x_ref, u_ref, du_ref)``, the frame pose (x, y, heading) that the chained reference
+    X_r (n), its inputs w_r (m) and ẇ_r (m) are expressed in. With one, each step sets the
+    goal entries of p to that pose (when it changed) and runs the tracking step
+    ``step_ref``; without (None, the default), the step is exactly the spec's law. It may
+    be assigned between steps.
     """
 
     __slots__ = ("_p", "_theta_hat0", "_t", "_q", "_v", "_dt", "_tau", "_status", "_states",
                  "_evals", "_qm", "_vm", "_tm", "_dtm", "_stm", "_cur", "_run", "_run_next",
-                 "_mon", "last")
+                 "_mon", "last", "_reference", "_ref", "_evals_ref", "_goal_ref")
 
-    def __init__(self, p: Any = None, theta_hat0: Any = None, goal: Any = None) -> None:
+    def __init__(self, p: Any = None, theta_hat0: Any = None, goal: Any = None,
+                 reference: Any = None) -> None:
         self._p = params(p, **(goal_params(goal) if goal is not None else {}))
         self.theta_hat0 = theta_hat0
         self._t = np.zeros(1)
@@ -122,6 +135,11 @@ class Controller:
                 raise ImportError(f"{_NAME}: the compiled step has ports {missing} that the "
                                   "runtime does not know; regenerate the package")
             self._evals.append(Bound(functions["step"], "step", **arrays))
+        self._ref = {nm: np.zeros(int(port("step_ref", nm)["rows"])) for nm in _REF_IN}
+        self._evals_ref = [Bound(functions["step_ref"], "step_ref", **ev.arrays, **self._ref)
+                           for ev in self._evals] if _REF_IN else []
+        self._goal_ref: tuple[float, ...] | None = None
+        self.reference = reference
         # q, v, t, dt, status through memoryviews: cheaper per call than numpy assignment
         self._qm, self._vm, self._tm, self._dtm, self._stm = (
             _view(a) for a in (self._q, self._v, self._t, self._dt, self._status))
@@ -143,6 +161,19 @@ class Controller:
         self._p[:] = new  # the compiled step reads this very buffer
 
     @property
+    def p_named(self) -> dict[str, float]:
+        """The runtime parameters by name (``P_NAMES``); ``p`` is the same as an array."""
+        return dict(zip(P_NAMES, self._p.tolist(), strict=True))
+
+    def __repr__(self) -> str:
+        est = ", ".join(f"{k}={v:.6g}" for k, v in zip(
+            metadata["theta_names"], self.theta_hat.tolist(), strict=False))
+        goal = self.goal
+        where = "" if goal is None else \
+            ", goal={" + ", ".join(f"{k}={v:g}" for k, v in goal.items()) + "}"
+        return f"Controller({_NAME}, theta_hat={{{est}}}{where})"
+
+    @property
     def goal(self) -> dict[str, float] | None:
         """The goal pose by coordinate name (None for a spec without planar symmetry)."""
         if GOAL is None:
@@ -154,6 +185,45 @@ class Controller:
     def goal(self, value: Any) -> None:
         for nm, val in goal_params(value).items():
             self._p[P_NAMES.index(nm)] = val
+
+    @property
+    def reference(self) -> Any:
+        """The reference the steps track (None: the spec's law alone)."""
+        return self._reference
+
+    @reference.setter
+    def reference(self, value: Any) -> None:
+        if value is not None:
+            if not _REF_IN:
+                raise ValueError(f"{_NAME}: references need the spec's planar symmetry "
+                                 "([coordinates] position and headings) and a law on the "
+                                 "dynamic layer; this package has no step_ref")
+            if not callable(getattr(value, "reference", None)):
+                raise ValueError(f"{_NAME}: a reference needs a method reference(t) -> "
+                                 f"(goal, x_ref, u_ref, du_ref), got {type(value).__name__}")
+        self._reference = value
+        self._goal_ref = None
+
+    def _set_reference(self, t: Any) -> None:
+        """The reference at t into the step_ref buffers; its frame pose into p's goal."""
+        try:
+            goal, *parts = self._reference.reference(t)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{_NAME}: reference(t) must give (goal, x_ref, u_ref, "
+                             f"du_ref): {exc}") from None
+        if len(parts) != len(_REF_IN):
+            raise ValueError(f"{_NAME}: reference(t) must give (goal, x_ref, u_ref, du_ref), "
+                             f"got {len(parts) + 1} values")
+        key = tuple(float(g) for g in np.asarray(goal, dtype=float).reshape(-1))
+        if key != self._goal_ref:  # p's goal entries only when the frame moved
+            self.goal = goal
+            self._goal_ref = key
+        for nm, val in zip(_REF_IN, parts, strict=True):
+            arr = np.asarray(val, dtype=float).reshape(-1)
+            if arr.shape != self._ref[nm].shape:
+                raise ValueError(f"{_NAME}: reference {nm} must have {self._ref[nm].size} "
+                                 f"entries, got {arr.size}")
+            self._ref[nm][:] = arr  # not finite: the step's status STEP_BAD_INPUT
 
     @property
     def theta_hat0(self) -> np.ndarray:
@@ -219,7 +289,11 @@ class Controller:
             self._dtm[0] = dt
         except (TypeError, ValueError):  # another dtype or shape, or a refusal
             self._convert(t, q, v, dt)
-        self._run()
+        if self._reference is None:
+            self._run()
+        else:  # the tracking step, on the same buffers (its set of this _cur)
+            self._set_reference(t)
+            self._evals_ref[self._cur].run()
         if self._stm[0]:  # not STEP_OK: the swap below does not happen, the state is kept
             raise ValueError(self._refusal(t, dt))
         self._cur = 1 - self._cur
@@ -243,6 +317,8 @@ class Controller:
         status = self._stm[0]
         where = f"t={t}, q={self._q.tolist()}, v={self._v.tolist()}, dt={dt}"
         if status == STEP_BAD_INPUT:
+            if self._reference is not None:
+                where += f", reference {({k: a.tolist() for k, a in self._ref.items()})}"
             return f"{_NAME}: step got a non-finite input: {where}"
         if status == STEP_BAD_DT:
             return f"{_NAME}: step needs dt > 0, got dt={dt!r}"

@@ -30,7 +30,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from . import _law  # the control law's rules on p, the file beside this one
+from . import _rules  # the rule book, the file beside this one
+from ._result import SimResult  # the result type, shared with codegen.load_result
 
 _HERE = Path(__file__).resolve().parent
 
@@ -192,12 +193,13 @@ class SimulationError(RuntimeError):
     """The closed loop diverged: NaN, inf or blow-up."""
 
 
-#: the law's rules on p (``_law.py``: shipped by the control law the package was made with)
-_RULES = _law.ParameterRules(P_NAMES, len(metadata["known"]), N_V, N_THETA)
+#: the rules on p: the law stage's table (``metadata.json`` "rules"), which the C library
+#: and the FMU check too
+_RULES = _rules.from_json(metadata["rules"])
 _TH_BLOCK: dict = next((b for b in metadata["state_layout"]["x"]
                         if b["name"] == "theta_hat"), {})
 #: θ̂(0) inside the spec's [lower, upper] (where given), as the spec reader checks it
-_ESTIMATE_RULES = _law.estimate_rules([f"theta_hat0[{i}]" for i in range(N_THETA)],
+_ESTIMATE_RULES = _rules.estimate_rules([f"theta_hat0[{i}]" for i in range(N_THETA)],
                                       _TH_BLOCK.get("lower") or [None] * N_THETA,
                                       _TH_BLOCK.get("upper") or [None] * N_THETA)
 
@@ -224,7 +226,7 @@ def params(p: Any = None, **overrides: Any) -> np.ndarray:
                              f"{type(val).__name__}")
         out[P_NAMES.index(key)] = float(val)
     # the law's rule book, finiteness first: "NAME: parameter KEY: PROBLEM [RULE ID]"
-    _RULES.check(out, TAU_MAX, _NAME)
+    _rules.check(_RULES, out, _NAME)
     return out
 
 
@@ -265,7 +267,7 @@ def theta_hat0_vector(x: Any) -> np.ndarray:
     (the rule ``theta_hat0.in_bounds``)."""
     arr = _vec(x, N_THETA, "theta_hat0")
     for rule in _ESTIMATE_RULES:
-        problem = _law.broken(rule, arr)
+        problem = _rules.broken(rule, arr)
         if problem:
             raise ValueError(f"{_NAME}: {rule.key}: {problem} [{rule.id}]")
     return arr
@@ -358,22 +360,6 @@ def initial_state(q0: np.ndarray, v0: np.ndarray, **states: np.ndarray | None) -
         given = states.get(s)
         x[X_BLOCKS[s]] = INITIAL[s] if given is None else given
     return x
-
-
-class SimResult(dict):
-    """Arrays t, the blocks of x (q, v, theta_hat, e_w), the blocks of y (Z, u, tau, V),
-    and disturbance, theta, p, sampled (also as attributes)."""
-
-    def __getattr__(self, key: str) -> Any:
-        try:
-            return self[key]
-        except KeyError:  # hasattr, copy and pickle ask for attributes that are not keys
-            raise AttributeError(key) from None
-
-    def __repr__(self) -> str:
-        n = len(self["t"]) if "t" in self else 0
-        return (f"SimResult({_NAME}, {n} samples, "
-                f"t = {float(self['t'][-1]) if n else 0.0:g} s; keys: {', '.join(self)})")
 
 
 def _outputs(f: Any, **inputs: Any) -> dict[str, np.ndarray]:
@@ -569,7 +555,7 @@ def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, thet
                          " (no closed loop in chained coordinates: T1 has no closed-form "
                          "inverse)") + f", got {coordinates!r}")
     return SimResult(**_trajectories(np.arange(N + 1) * dt, X, Y), disturbance=W, theta=th,
-                     p=pv, sampled=bool(sampled))
+                     p=pv, sampled=bool(sampled), model=_NAME)
 
 
 def _to_xz(x: np.ndarray, pv: np.ndarray) -> np.ndarray:

@@ -2,13 +2,29 @@
 // from model spec unicycle.toml (sha256 b5cb30a2d487c3c490ae982234c647833d7fd946bcf1df826dc4574dad3d5f22).
 // Regenerate with: python -m codegen generate unicycle
 // SPDX-License-Identifier: MIT-0 (this generated file is yours: use it without conditions)
-#ifdef UNICYCLE_REAL
-/* a type chosen at build time (-DUNICYCLE_REAL=float): type-generic libm calls */
-#include <tgmath.h>
-#endif
+#include <math.h>
 #include <string.h> /* memcmp, memcpy: the saved copy of p */
 #include "unicycle_controller.h"
 #define casadi_real UNICYCLE_REAL
+/* libm by the type unicycle_real, picked by the preprocessor (not by <tgmath.h>: newlib's
+ * makes cos the complex ccosl): the CasADi code calls UNICYCLE_SIN(x) and the like, sinf(x)
+ * in a build with -DUNICYCLE_REAL=float, sin(x) in double. Its constants are double literals:
+ * a float build adds -fsingle-precision-constant (GCC, clang) so that no double is left. */
+#define UNICYCLE_REAL_KIND_float 1
+#define UNICYCLE_REAL_KIND_double 2
+#define UNICYCLE_REAL_KIND_(t) UNICYCLE_REAL_KIND_##t
+#define UNICYCLE_REAL_KIND(t) UNICYCLE_REAL_KIND_(t)
+#if UNICYCLE_REAL_KIND(UNICYCLE_REAL) == 1
+#define UNICYCLE_COS(x) cosf(x)
+#define UNICYCLE_FABS(x) fabsf(x)
+#define UNICYCLE_SIN(x) sinf(x)
+#elif UNICYCLE_REAL_KIND(UNICYCLE_REAL) == 2
+#define UNICYCLE_COS(x) cos(x)
+#define UNICYCLE_FABS(x) fabs(x)
+#define UNICYCLE_SIN(x) sin(x)
+#else
+#error "UNICYCLE_REAL must be float or double"
+#endif
 
 /* ---- CasADi-generated code of unicycle_controller_eval (model-prefixed) ---- */
 /* How to prefix internal symbols */
@@ -32,6 +48,7 @@
 
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
+#define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -62,7 +79,7 @@ static casadi_real casadi_fabs(casadi_real x) {
 #if __STDC_VERSION__ < 199901L
   return x>0 ? x : -x;
 #else
-  return fabs(x);
+  return UNICYCLE_FABS(x);
 #endif
 }
 
@@ -75,7 +92,7 @@ static casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 /* Configuration this file was compiled with */
 
 
-/* unicycle_controller_eval:(t,q[3],v[2],theta_hat[2],e_w[2],p[19],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
+/* unicycle_controller_eval:(t,q[3],v[2],theta_hat[2],e_w[2],p[22],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -91,22 +108,22 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a06=arg[5]? arg[5][16] : 0;
   a06=(a05-a06);
   a07=arg[5]? arg[5][18] : 0;
-  a08=cos(a07);
+  a08=UNICYCLE_COS(a07);
   a09=(a06*a08);
   a10=arg[1]? arg[1][1] : 0;
   a11=arg[5]? arg[5][17] : 0;
   a11=(a10-a11);
-  a12=sin(a07);
+  a12=UNICYCLE_SIN(a07);
   a13=(a11*a12);
   a09=(a09+a13);
   a13=arg[1]? arg[1][2] : 0;
   a07=(a13-a07);
-  a14=sin(a07);
+  a14=UNICYCLE_SIN(a07);
   a15=(a09*a14);
   a11=(a11*a08);
   a06=(a06*a12);
   a11=(a11-a06);
-  a06=cos(a07);
+  a06=UNICYCLE_COS(a07);
   a12=(a11*a06);
   a08=(a15-a12);
   a16=arg[2]? arg[2][0] : 0;
@@ -123,7 +140,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=arg[5]? arg[5][4] : 0;
   a18=(a18*a11);
   a14=arg[0]? arg[0][0] : 0;
-  a06=sin(a14);
+  a06=UNICYCLE_SIN(a14);
   a18=(a18*a06);
   a19=arg[5]? arg[5][3] : 0;
   a18=(a18-a19);
@@ -149,7 +166,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a18+a20);
   a20=(a08*a23);
   a20=(a20*a11);
-  a15=cos(a14);
+  a15=UNICYCLE_COS(a14);
   a20=(a20*a15);
   a18=(a18-a20);
   a23=(a23*a15);
@@ -353,11 +370,552 @@ static int unicycle_controller_eval(const casadi_real** arg, casadi_real** res, 
 
 
 
+/* unicycle_controller_eval_ref:(t,q[3],v[2],theta_hat[2],e_w[2],p[22],dt,x_ref[3],u_ref[2],du_ref[2])->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65;
+  a00=5.0000000000000000e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=(a00*a01);
+  a03=arg[5]? arg[5][1] : 0;
+  a04=(a02/a03);
+  a05=arg[1]? arg[1][0] : 0;
+  a06=arg[5]? arg[5][16] : 0;
+  a06=(a05-a06);
+  a07=arg[5]? arg[5][18] : 0;
+  a08=UNICYCLE_COS(a07);
+  a09=(a06*a08);
+  a10=arg[1]? arg[1][1] : 0;
+  a11=arg[5]? arg[5][17] : 0;
+  a11=(a10-a11);
+  a12=UNICYCLE_SIN(a07);
+  a13=(a11*a12);
+  a09=(a09+a13);
+  a13=arg[1]? arg[1][2] : 0;
+  a07=(a13-a07);
+  a14=UNICYCLE_SIN(a07);
+  a15=(a09*a14);
+  a11=(a11*a08);
+  a06=(a06*a12);
+  a11=(a11-a06);
+  a06=UNICYCLE_COS(a07);
+  a12=(a11*a06);
+  a08=(a15-a12);
+  a16=arg[2]? arg[2][0] : 0;
+  a17=arg[2]? arg[2][1] : 0;
+  a12=(a12-a15);
+  a12=(a17*a12);
+  a12=(a16+a12);
+  a15=-2.;
+  a18=(a15*a08);
+  a09=(a09*a06);
+  a11=(a11*a14);
+  a09=(a09+a11);
+  a18=(a18*a09);
+  a11=arg[5]? arg[5][4] : 0;
+  a18=(a18*a11);
+  a14=arg[0]? arg[0][0] : 0;
+  a06=UNICYCLE_SIN(a14);
+  a18=(a18*a06);
+  a19=arg[5]? arg[5][3] : 0;
+  a18=(a18-a19);
+  a20=4.;
+  a21=arg[8]? arg[8][0] : 0;
+  a22=casadi_sq(a21);
+  a23=(a20*a22);
+  a24=arg[8]? arg[8][1] : 0;
+  a25=casadi_sq(a24);
+  a26=(a20*a25);
+  a23=(a23+a26);
+  a26=arg[7]? arg[7][0] : 0;
+  a27=casadi_sq(a26);
+  a28=(a20*a27);
+  a23=(a23+a28);
+  a28=arg[7]? arg[7][1] : 0;
+  a29=casadi_sq(a28);
+  a30=(a20*a29);
+  a23=(a23+a30);
+  a30=arg[7]? arg[7][2] : 0;
+  a31=casadi_sq(a30);
+  a32=(a20*a31);
+  a23=(a23+a32);
+  a32=arg[5]? arg[5][21] : 0;
+  a33=casadi_sq(a32);
+  a23=(a23<=a33);
+  a34=1.;
+  a35=(a23?a34:0);
+  a36=(!a23);
+  a37=(a22+a25);
+  a37=(a37+a27);
+  a37=(a37+a29);
+  a37=(a37+a31);
+  a37=(a33<=a37);
+  a38=(!a37);
+  a39=-4.7407407407407405e+01;
+  a22=(a33-a22);
+  a22=(a22-a25);
+  a22=(a22-a27);
+  a22=(a22-a29);
+  a22=(a22-a31);
+  a31=casadi_sq(a22);
+  a29=casadi_sq(a31);
+  a39=(a39*a29);
+  a27=casadi_sq(a33);
+  a25=casadi_sq(a27);
+  a39=(a39/a25);
+  a40=2.3703703703703702e+01;
+  a41=(a22*a31);
+  a40=(a40*a41);
+  a33=(a32*a33);
+  a33=casadi_sq(a33);
+  a40=(a40/a33);
+  a39=(a39+a40);
+  a40=2.5283950617283949e+01;
+  a22=(a22*a29);
+  a40=(a40*a22);
+  a32=(a32*a27);
+  a32=casadi_sq(a32);
+  a40=(a40/a32);
+  a39=(a39+a40);
+  a38=(a38?a39:0);
+  a36=(a36?a38:0);
+  a35=(a35+a36);
+  a18=(a18*a35);
+  a36=(a34-a35);
+  a38=(a15*a36);
+  a39=casadi_fabs(a21);
+  a38=(a38*a39);
+  a40=arg[5]? arg[5][20] : 0;
+  a38=(a38*a40);
+  a18=(a18+a38);
+  a18=(a12*a18);
+  a37=(a37||a23);
+  a37=(!a37);
+  a23=arg[4]? arg[4][0] : 0;
+  a38=arg[5]? arg[5][8] : 0;
+  a27=(a23*a38);
+  a22=arg[4]? arg[4][1] : 0;
+  a42=arg[5]? arg[5][9] : 0;
+  a43=(a22*a42);
+  a44=(a27+a43);
+  a19=(a09*a19);
+  a44=(a44-a19);
+  a19=casadi_sq(a08);
+  a45=casadi_sq(a09);
+  a46=(a19+a45);
+  a47=(a46*a06);
+  a48=arg[5]? arg[5][2] : 0;
+  a49=(a07*a48);
+  a47=(a47-a49);
+  a49=(a08*a47);
+  a49=(a49*a11);
+  a44=(a44-a49);
+  a49=-2.5283950617283949e+02;
+  a49=(a49*a29);
+  a29=(a49*a26);
+  a29=(a29/a32);
+  a50=-1.4222222222222223e+02;
+  a50=(a50*a31);
+  a31=(a50*a26);
+  a31=(a31/a33);
+  a29=(a29+a31);
+  a31=3.7925925925925924e+02;
+  a31=(a31*a41);
+  a41=(a31*a26);
+  a41=(a41/a25);
+  a29=(a29+a41);
+  a41=(a44*a29);
+  a51=(a09-a30);
+  a51=(a15*a51);
+  a52=(a51*a39);
+  a52=(a52*a40);
+  a53=casadi_sq(a40);
+  a54=(a08-a28);
+  a54=(a53*a54);
+  a55=(a54*a21);
+  a52=(a52-a55);
+  a52=(a52+a24);
+  a55=(a52*a29);
+  a41=(a41-a55);
+  a41=(a41*a21);
+  a41=(a37?a41:0);
+  a18=(a18+a41);
+  a51=(a51*a40);
+  a41=casadi_sign(a21);
+  a51=(a51*a41);
+  a51=(a51-a54);
+  a51=(a36*a51);
+  a54=(a49*a21);
+  a54=(a54/a32);
+  a41=(a50*a21);
+  a41=(a41/a33);
+  a54=(a54+a41);
+  a41=(a31*a21);
+  a41=(a41/a25);
+  a54=(a54+a41);
+  a41=(a44*a54);
+  a41=(a37?a41:0);
+  a51=(a51+a41);
+  a41=(a52*a54);
+  a41=(-a41);
+  a41=(a37?a41:0);
+  a51=(a51+a41);
+  a41=arg[9]? arg[9][0] : 0;
+  a51=(a51*a41);
+  a18=(a18+a51);
+  a51=(a49*a30);
+  a51=(a51/a32);
+  a55=(a50*a30);
+  a55=(a55/a33);
+  a51=(a51+a55);
+  a55=(a31*a30);
+  a55=(a55/a25);
+  a51=(a51+a55);
+  a55=(a44*a51);
+  a56=(a52*a51);
+  a55=(a55-a56);
+  a55=(a37?a55:0);
+  a56=(2.*a36);
+  a56=(a56*a39);
+  a56=(a56*a40);
+  a55=(a55+a56);
+  a55=(a55*a24);
+  a18=(a18+a55);
+  a55=(a49*a24);
+  a55=(a55/a32);
+  a56=(a50*a24);
+  a56=(a56/a33);
+  a55=(a55+a56);
+  a56=(a31*a24);
+  a56=(a56/a25);
+  a55=(a55+a56);
+  a56=(a44*a55);
+  a56=(a37?a56:0);
+  a56=(a36+a56);
+  a40=(a52*a55);
+  a40=(-a40);
+  a40=(a37?a40:0);
+  a56=(a56+a40);
+  a40=arg[9]? arg[9][1] : 0;
+  a56=(a56*a40);
+  a18=(a18+a56);
+  a56=(a07-a26);
+  a57=arg[5]? arg[5][19] : 0;
+  a56=(a56*a57);
+  a56=(a21-a56);
+  a58=(a36*a56);
+  a59=(a17-a58);
+  a60=(a47*a35);
+  a59=(a59-a60);
+  a38=(a59*a38);
+  a18=(a18-a38);
+  a61=(a36*a52);
+  a62=(a12-a61);
+  a63=(a44*a35);
+  a62=(a62-a63);
+  a42=(a62*a42);
+  a18=(a18-a42);
+  a64=(a17*a09);
+  a15=(a15*a19);
+  a15=(a15*a11);
+  a15=(a15*a06);
+  a65=(a47*a11);
+  a15=(a15-a65);
+  a15=(a15*a35);
+  a53=(a53*a36);
+  a53=(a53*a21);
+  a15=(a15-a53);
+  a64=(a64*a15);
+  a18=(a18+a64);
+  a38=(a38*a35);
+  a18=(a18+a38);
+  a42=(a42*a35);
+  a18=(a18+a42);
+  a49=(a49*a28);
+  a49=(a49/a32);
+  a50=(a50*a28);
+  a50=(a50/a33);
+  a49=(a49+a50);
+  a31=(a31*a28);
+  a31=(a31/a25);
+  a49=(a49+a31);
+  a44=(a44*a49);
+  a52=(a52*a49);
+  a44=(a44-a52);
+  a44=(a37?a44:0);
+  a44=(a44+a53);
+  a44=(a44*a21);
+  a44=(a44*a30);
+  a18=(a18+a44);
+  a44=(a17*a08);
+  a44=(a44*a48);
+  a44=(a44*a11);
+  a44=(a44*a35);
+  a18=(a18+a44);
+  a44=(a08*a46);
+  a44=(a44*a11);
+  a44=(a44*a35);
+  a53=UNICYCLE_COS(a14);
+  a44=(a44*a53);
+  a18=(a18-a44);
+  a44=(a47*a55);
+  a55=(a56*a55);
+  a44=(a44-a55);
+  a44=(a44*a40);
+  a44=(a37?a44:0);
+  a57=(a36*a57);
+  a48=(a48*a35);
+  a48=(a57+a48);
+  a48=(a17*a48);
+  a44=(a44-a48);
+  a48=(a47*a51);
+  a51=(a56*a51);
+  a48=(a48-a51);
+  a48=(a48*a24);
+  a48=(a37?a48:0);
+  a44=(a44+a48);
+  a48=(a47*a29);
+  a48=(a37?a48:0);
+  a57=(a57+a48);
+  a29=(a56*a29);
+  a29=(-a29);
+  a29=(a37?a29:0);
+  a57=(a57+a29);
+  a57=(a57*a21);
+  a44=(a44+a57);
+  a57=(a47*a54);
+  a57=(a37?a57:0);
+  a36=(a36+a57);
+  a54=(a56*a54);
+  a54=(-a54);
+  a54=(a37?a54:0);
+  a36=(a36+a54);
+  a36=(a36*a41);
+  a44=(a44+a36);
+  a36=arg[5]? arg[5][6] : 0;
+  a54=(a59*a36);
+  a44=(a44-a54);
+  a54=arg[5]? arg[5][7] : 0;
+  a57=(a62*a54);
+  a44=(a44-a57);
+  a46=(a46*a35);
+  a46=(a46*a53);
+  a44=(a44+a46);
+  a47=(a47*a49);
+  a56=(a56*a49);
+  a47=(a47-a56);
+  a47=(a47*a21);
+  a47=(a47*a30);
+  a37=(a37?a47:0);
+  a44=(a44+a37);
+  a37=(2.*a12);
+  a37=(a37*a09);
+  a37=(a37*a35);
+  a37=(a37*a06);
+  a44=(a44+a37);
+  a37=(2.*a17);
+  a37=(a37*a08);
+  a37=(a37*a09);
+  a37=(a37*a35);
+  a37=(a37*a06);
+  a44=(a44+a37);
+  a37=(a44*a08);
+  a18=(a18+a37);
+  a37=(a58+a60);
+  a36=(a23*a36);
+  a06=(a37-a36);
+  a54=(a22*a54);
+  a06=(a06-a54);
+  a06=(a17*a06);
+  a06=(a06*a09);
+  a18=(a18+a06);
+  a06=(a08*a18);
+  a35=arg[3]? arg[3][0] : 0;
+  a47=(a06*a35);
+  a21=casadi_fabs(a09);
+  a21=(a21/a11);
+  a56=arg[5]? arg[5][5] : 0;
+  a21=(a21+a56);
+  a56=arg[5]? arg[5][14] : 0;
+  a21=(a21*a56);
+  a36=(a17+a36);
+  a36=(a36+a54);
+  a36=(a36-a58);
+  a36=(a36-a60);
+  a60=casadi_sign(a36);
+  a60=(a21*a60);
+  a47=(a47-a60);
+  a60=arg[3]? arg[3][1] : 0;
+  a58=(a44*a60);
+  a47=(a47+a58);
+  a04=(a04*a47);
+  a58=-5.0000000000000000e-01;
+  a58=(a58*a01);
+  a01=(a08-a03);
+  a01=(a58*a01);
+  a01=(a01/a03);
+  a54=(a18*a35);
+  a12=(a12+a27);
+  a12=(a12+a43);
+  a12=(a12-a61);
+  a12=(a12-a63);
+  a43=casadi_sign(a12);
+  a21=(a21*a43);
+  a54=(a54-a21);
+  a01=(a01*a54);
+  a04=(a04+a01);
+  if (res[0]!=0) res[0][0]=a04;
+  a58=(a58/a03);
+  a58=(a58*a47);
+  a47=(a08+a03);
+  a02=(a02*a47);
+  a02=(a02/a03);
+  a02=(a02*a54);
+  a58=(a58+a02);
+  if (res[0]!=0) res[0][1]=a58;
+  a02=arg[6]? arg[6][0] : 0;
+  a06=(a06*a36);
+  a18=(a18*a12);
+  a06=(a06+a18);
+  a18=arg[5]? arg[5][15] : 0;
+  a06=(a06*a18);
+  a54=arg[5]? arg[5][10] : 0;
+  a06=(a06/a54);
+  a06=(a02*a06);
+  a35=(a35-a06);
+  if (res[1]!=0) res[1][0]=a35;
+  a44=(a44*a36);
+  a44=(a44*a18);
+  a18=arg[5]? arg[5][11] : 0;
+  a44=(a44/a18);
+  a44=(a02*a44);
+  a60=(a60-a44);
+  if (res[1]!=0) res[1][1]=a60;
+  a59=(a02*a59);
+  a23=(a23+a59);
+  if (res[2]!=0) res[2][0]=a23;
+  a62=(a02*a62);
+  a22=(a22+a62);
+  if (res[2]!=0) res[2][1]=a22;
+  a14=casadi_fabs(a14);
+  a62=casadi_inf;
+  a14=(a14<a62);
+  a14=(a34&&a14);
+  a05=casadi_fabs(a05);
+  a05=(a05<a62);
+  a14=(a14&&a05);
+  a10=casadi_fabs(a10);
+  a10=(a10<a62);
+  a14=(a14&&a10);
+  a13=casadi_fabs(a13);
+  a13=(a13<a62);
+  a14=(a14&&a13);
+  a16=casadi_fabs(a16);
+  a16=(a16<a62);
+  a14=(a14&&a16);
+  a17=casadi_fabs(a17);
+  a17=(a17<a62);
+  a14=(a14&&a17);
+  a17=casadi_fabs(a02);
+  a17=(a17<a62);
+  a14=(a14&&a17);
+  a26=casadi_fabs(a26);
+  a26=(a26<a62);
+  a14=(a14&&a26);
+  a28=casadi_fabs(a28);
+  a28=(a28<a62);
+  a14=(a14&&a28);
+  a30=casadi_fabs(a30);
+  a30=(a30<a62);
+  a14=(a14&&a30);
+  a39=(a39<a62);
+  a14=(a14&&a39);
+  a24=casadi_fabs(a24);
+  a24=(a24<a62);
+  a14=(a14&&a24);
+  a41=casadi_fabs(a41);
+  a41=(a41<a62);
+  a14=(a14&&a41);
+  a40=casadi_fabs(a40);
+  a40=(a40<a62);
+  a14=(a14&&a40);
+  a40=0.;
+  a02=(a40<a02);
+  a04=casadi_fabs(a04);
+  a04=(a04<a62);
+  a34=(a34&&a04);
+  a58=casadi_fabs(a58);
+  a58=(a58<a62);
+  a34=(a34&&a58);
+  a35=casadi_fabs(a35);
+  a35=(a35<a62);
+  a34=(a34&&a35);
+  a60=casadi_fabs(a60);
+  a60=(a60<a62);
+  a34=(a34&&a60);
+  a23=casadi_fabs(a23);
+  a23=(a23<a62);
+  a34=(a34&&a23);
+  a22=casadi_fabs(a22);
+  a22=(a22<a62);
+  a34=(a34&&a22);
+  a34=(!a34);
+  a34=(a34?a20:0);
+  a34=(a02?a34:0);
+  a02=(!a02);
+  a20=3.;
+  a02=(a02?a20:0);
+  a34=(a34+a02);
+  a34=(a14?a34:0);
+  a14=(!a14);
+  a02=2.;
+  a14=(a14?a02:0);
+  a34=(a34+a14);
+  if (res[3]!=0) res[3][0]=a34;
+  if (res[4]!=0) res[4][0]=a07;
+  if (res[4]!=0) res[4][1]=a08;
+  if (res[4]!=0) res[4][2]=a09;
+  if (res[5]!=0) res[5][0]=a37;
+  a61=(a61+a63);
+  if (res[5]!=0) res[5][1]=a61;
+  if (res[6]!=0) res[6][0]=a36;
+  if (res[6]!=0) res[6][1]=a12;
+  a19=(a19*a11);
+  a45=(a45+a19);
+  a00=(a00*a45);
+  a00=(a00/a11);
+  if (res[7]!=0) res[7][0]=a00;
+  if (res[8]!=0) res[8][0]=a40;
+  return 0;
+}
+
+static int unicycle_controller_eval_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+
+
+
+
+
+
+
+
+
+
+
+
+
 
 
 /* ---- end of CasADi-generated code ---- */
 
-static const unicycle_real unicycle_p_default[19] = {
+static const unicycle_real unicycle_p_default[22] = {
   0.10000000000000001, /* R */
   1, /* L */
   0.20000000000000001, /* k_u1 */
@@ -377,6 +935,9 @@ static const unicycle_real unicycle_p_default[19] = {
   0, /* goal_x */
   0, /* goal_y */
   0, /* goal_theta */
+  1, /* track_k1 */
+  4, /* track_a */
+  0.10000000000000001, /* track_eps */
 };
 static const unicycle_real unicycle_theta_hat0[2] = {
   0.5,
@@ -384,11 +945,11 @@ static const unicycle_real unicycle_theta_hat0[2] = {
 };
 
 /* ---- the rules on p: the table the Python package checks by (ParameterRules.table of
- * the law's runtime, _law.py), rendered as data ---- */
+ * the rule book, codegen/rules.py), rendered as data ---- */
 /* the rule kinds: what each entry of unicycle_check_p_rules checks */
 enum { UNICYCLE_CHECK_P_FINITE = 0, UNICYCLE_CHECK_P_POSITIVE = 1, UNICYCLE_CHECK_P_NONNEGATIVE = 2, UNICYCLE_CHECK_P_NONZERO = 3, UNICYCLE_CHECK_P_GREATER = 4, UNICYCLE_CHECK_P_POSDEF = 5, UNICYCLE_CHECK_P_HURWITZ = 6, UNICYCLE_CHECK_P_DISTINCT = 7 };
 /* kind, matrix size n, count and offset of its entries in unicycle_check_p_index, bound */
-static const struct { int kind, n, count, at; unicycle_real bound; } unicycle_check_p_rules[30] = {
+static const struct { int kind, n, count, at; unicycle_real bound; } unicycle_check_p_rules[36] = {
   { 0, 1, 1, 0, 0 }, /* 1: parameter R: must be finite [R.finite] */
   { 0, 1, 1, 1, 0 }, /* 2: parameter L: must be finite [L.finite] */
   { 0, 1, 1, 2, 0 }, /* 3: parameter k_u1: must be finite [k_u.finite] */
@@ -408,24 +969,30 @@ static const struct { int kind, n, count, at; unicycle_real bound; } unicycle_ch
   { 0, 1, 1, 16, 0 }, /* 17: parameter goal_x: must be finite [goal.finite] */
   { 0, 1, 1, 17, 0 }, /* 18: parameter goal_y: must be finite [goal.finite] */
   { 0, 1, 1, 18, 0 }, /* 19: parameter goal_theta: must be finite [goal.finite] */
-  { 1, 1, 1, 19, 0 }, /* 20: parameter k_u1: must be positive [k_u.positive] */
-  { 1, 1, 1, 20, 0 }, /* 21: parameter k_u2: must be positive [k_u.positive] */
-  { 1, 1, 1, 21, 0 }, /* 22: parameter rho_1_1: must be positive [rho.positive] */
-  { 1, 1, 1, 22, 0 }, /* 23: parameter c: must be positive [c.positive] */
-  { 4, 1, 1, 23, 0.14999999999999999 }, /* 24: parameter c: must exceed tau_max = 0.15 (c = tau_max + eps) [c.gt_tau_max] */
-  { 6, 2, 4, 24, 0 }, /* 25: parameter Lambda: needs all eigenvalues in the right half plane [Lambda.hurwitz] */
-  { 5, 2, 4, 28, 0 }, /* 26: parameter Gamma: must be symmetric positive definite [Gamma.posdef] */
-  { 1, 1, 1, 32, 0 }, /* 27: parameter phi: must be positive [phi.positive] */
-  { 2, 1, 1, 33, 0 }, /* 28: parameter sigma: must be non-negative [sigma.nonnegative] */
-  { 2, 1, 1, 34, 0 }, /* 29: parameter sliding_scale: must be non-negative [sliding_scale.nonnegative] */
-  { 2, 1, 1, 35, 0 }, /* 30: parameter adapt_scale: must be non-negative [adapt_scale.nonnegative] */
+  { 0, 1, 1, 19, 0 }, /* 20: parameter track_k1: must be finite [track.finite] */
+  { 0, 1, 1, 20, 0 }, /* 21: parameter track_a: must be finite [track.finite] */
+  { 0, 1, 1, 21, 0 }, /* 22: parameter track_eps: must be finite [track.finite] */
+  { 1, 1, 1, 22, 0 }, /* 23: parameter k_u1: must be positive [k_u.positive] */
+  { 1, 1, 1, 23, 0 }, /* 24: parameter k_u2: must be positive [k_u.positive] */
+  { 1, 1, 1, 24, 0 }, /* 25: parameter rho_1_1: must be positive [rho.positive] */
+  { 1, 1, 1, 25, 0 }, /* 26: parameter c: must be positive [c.positive] */
+  { 4, 1, 1, 26, 0.14999999999999999 }, /* 27: parameter c: must exceed tau_max = 0.15 (c = tau_max + eps) [c.gt_tau_max] */
+  { 6, 2, 4, 27, 0 }, /* 28: parameter Lambda: needs all eigenvalues in the right half plane [Lambda.hurwitz] */
+  { 5, 2, 4, 31, 0 }, /* 29: parameter Gamma: must be symmetric positive definite [Gamma.posdef] */
+  { 1, 1, 1, 35, 0 }, /* 30: parameter phi: must be positive [phi.positive] */
+  { 2, 1, 1, 36, 0 }, /* 31: parameter sigma: must be non-negative [sigma.nonnegative] */
+  { 2, 1, 1, 37, 0 }, /* 32: parameter sliding_scale: must be non-negative [sliding_scale.nonnegative] */
+  { 2, 1, 1, 38, 0 }, /* 33: parameter adapt_scale: must be non-negative [adapt_scale.nonnegative] */
+  { 1, 1, 1, 39, 0 }, /* 34: parameter track_k1: must be positive [track.positive] */
+  { 1, 1, 1, 40, 0 }, /* 35: parameter track_a: must be positive [track.positive] */
+  { 1, 1, 1, 41, 0 }, /* 36: parameter track_eps: must be positive [track.positive] */
 };
-static const int unicycle_check_p_index[36] = {
+static const int unicycle_check_p_index[42] = {
   0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
-  16, 17, 18, 2, 3, 4, 5, 5, 6, 7, 8, 9, 10, -1, -1, 11,
-  12, 13, 14, 15
+  16, 17, 18, 19, 20, 21, 2, 3, 4, 5, 5, 6, 7, 8, 9, 10,
+  -1, -1, 11, 12, 13, 14, 15, 19, 20, 21
 };
-static const char* const unicycle_check_p_texts[30] = {
+static const char* const unicycle_check_p_texts[36] = {
   "parameter R: must be finite [R.finite]",
   "parameter L: must be finite [L.finite]",
   "parameter k_u1: must be finite [k_u.finite]",
@@ -445,6 +1012,9 @@ static const char* const unicycle_check_p_texts[30] = {
   "parameter goal_x: must be finite [goal.finite]",
   "parameter goal_y: must be finite [goal.finite]",
   "parameter goal_theta: must be finite [goal.finite]",
+  "parameter track_k1: must be finite [track.finite]",
+  "parameter track_a: must be finite [track.finite]",
+  "parameter track_eps: must be finite [track.finite]",
   "parameter k_u1: must be positive [k_u.positive]",
   "parameter k_u2: must be positive [k_u.positive]",
   "parameter rho_1_1: must be positive [rho.positive]",
@@ -456,8 +1026,11 @@ static const char* const unicycle_check_p_texts[30] = {
   "parameter sigma: must be non-negative [sigma.nonnegative]",
   "parameter sliding_scale: must be non-negative [sliding_scale.nonnegative]",
   "parameter adapt_scale: must be non-negative [adapt_scale.nonnegative]",
+  "parameter track_k1: must be positive [track.positive]",
+  "parameter track_a: must be positive [track.positive]",
+  "parameter track_eps: must be positive [track.positive]",
 };
-static const char* const unicycle_check_p_ids[30] = {
+static const char* const unicycle_check_p_ids[36] = {
   "R.finite",
   "L.finite",
   "k_u.finite",
@@ -477,6 +1050,9 @@ static const char* const unicycle_check_p_ids[30] = {
   "goal.finite",
   "goal.finite",
   "goal.finite",
+  "track.finite",
+  "track.finite",
+  "track.finite",
   "k_u.positive",
   "k_u.positive",
   "rho.positive",
@@ -488,6 +1064,9 @@ static const char* const unicycle_check_p_ids[30] = {
   "sigma.nonnegative",
   "sliding_scale.nonnegative",
   "adapt_scale.nonnegative",
+  "track.positive",
+  "track.positive",
+  "track.positive",
 };
 
 /* the symmetric n x n matrix A (row-major; its lower triangle) is positive definite:
@@ -550,7 +1129,7 @@ static int unicycle_check_p_hurwitz(const unicycle_real* A, int n) {
 static int unicycle_check_p(const unicycle_real* x) {
   unicycle_real A[4];
   int r, k;
-  for (r = 0; r < 30; ++r) {
+  for (r = 0; r < 36; ++r) {
     const int* ix = unicycle_check_p_index + unicycle_check_p_rules[r].at;
     const int count = unicycle_check_p_rules[r].count;
     int ok = 1;
@@ -583,12 +1162,12 @@ static int unicycle_check_p(const unicycle_real* x) {
 
 static const char* unicycle_check_p_text(int id) {
   if (id == 0) return "ok";
-  if (id < 1 || id > 30) return "unknown rule";
+  if (id < 1 || id > 36) return "unknown rule";
   return unicycle_check_p_texts[id - 1];
 }
 
 static const char* unicycle_check_p_id(int id) {
-  if (id < 1 || id > 30) return "";
+  if (id < 1 || id > 36) return "";
   return unicycle_check_p_ids[id - 1];
 }
 
@@ -602,7 +1181,7 @@ const char* unicycle_controller_rule_id(int id) { return unicycle_check_p_id(id)
 
 void unicycle_controller_init(unicycle_controller_t* c) {
   int i;
-  for (i = 0; i < 19; ++i) c->p[i] = unicycle_p_default[i];
+  for (i = 0; i < 22; ++i) c->p[i] = unicycle_p_default[i];
   c->p_checked_ok = 0.0;
   for (i = 0; i < 2; ++i) c->theta_hat[i] = unicycle_theta_hat0[i];
   for (i = 0; i < 2; ++i) c->e_w[i] = 0.0;
@@ -653,6 +1232,61 @@ int unicycle_controller_step(unicycle_controller_t* c, unicycle_real t,
   res[7] = &mon_V2;
   res[8] = &mon_saturated;
   if (unicycle_controller_eval(arg, res, iw, w, 0)) return UNICYCLE_STEP_EVAL_FAILED;
+  /* the law's own verdict (see the header): on any code but 0 the states stay as they were */
+  if (status != 0) return (int)status;
+  for (i = 0; i < 2; ++i) tau[i] = tau_next[i];
+  if (!checked) {
+    memcpy(c->p_checked, c->p, sizeof c->p);
+    c->p_checked_ok = 1.0;
+  }
+  for (i = 0; i < 2; ++i) c->theta_hat[i] = theta_hat_next[i];
+  for (i = 0; i < 2; ++i) c->e_w[i] = e_w_next[i];
+  for (i = 0; i < 3; ++i) c->Z[i] = mon_Z[i];
+  for (i = 0; i < 2; ++i) c->u_d[i] = mon_u_d[i];
+  for (i = 0; i < 2; ++i) c->s[i] = mon_s[i];
+  c->V2 = mon_V2;
+  c->saturated = mon_saturated;
+  return 0;
+}
+
+int unicycle_controller_step_ref(unicycle_controller_t* c, unicycle_real t,
+                                   const unicycle_real* q, const unicycle_real* v,
+                                   unicycle_real dt, const unicycle_real* x_ref,
+                                   const unicycle_real* u_ref, const unicycle_real* du_ref,
+                                   unicycle_real* tau) {
+  const casadi_real* arg[10];
+  casadi_real* res[9];
+  casadi_int iw[1];
+  casadi_real w[66];
+  unicycle_real theta_hat_next[2], e_w_next[2], status = 0;
+  unicycle_real mon_Z[3], mon_u_d[2], mon_s[2], mon_V2, mon_saturated;
+  unicycle_real tau_next[2]; /* the caller's tau is written only by an accepted step */
+  /* p is checked by the rules when it differs from the copy kept by the last accepted
+   * step (which alone writes the copy, with a p that passed: a refused step leaves the
+   * struct as it was). Compared bitwise by memcmp, no branch per entry: a p that is the
+   * copy bit for bit passed; one that differs only in the sign of a zero is checked anew */
+  int i, checked = c->p_checked_ok != 0 && memcmp(c->p, c->p_checked, sizeof c->p) == 0;
+  if (!checked && unicycle_controller_check(c)) return UNICYCLE_STEP_BAD_PARAMETER;
+  arg[0] = &t;
+  arg[1] = q;
+  arg[2] = v;
+  arg[3] = c->theta_hat;
+  arg[4] = c->e_w;
+  arg[5] = c->p;
+  arg[6] = &dt;
+  arg[7] = x_ref;
+  arg[8] = u_ref;
+  arg[9] = du_ref;
+  res[0] = tau_next;
+  res[1] = theta_hat_next;
+  res[2] = e_w_next;
+  res[3] = &status;
+  res[4] = mon_Z;
+  res[5] = mon_u_d;
+  res[6] = mon_s;
+  res[7] = &mon_V2;
+  res[8] = &mon_saturated;
+  if (unicycle_controller_eval_ref(arg, res, iw, w, 0)) return UNICYCLE_STEP_EVAL_FAILED;
   /* the law's own verdict (see the header): on any code but 0 the states stay as they were */
   if (status != 0) return (int)status;
   for (i = 0; i < 2; ++i) tau[i] = tau_next[i];

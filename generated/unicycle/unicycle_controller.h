@@ -15,11 +15,12 @@ extern "C" {
 #define UNICYCLE_NV 2
 #define UNICYCLE_NTAU 2
 #define UNICYCLE_NTHETA 2
-#define UNICYCLE_NP 19
+#define UNICYCLE_NP 22
 
 /* The floating-point type of every value below: double unless the build says otherwise,
- * e.g. cc -DUNICYCLE_REAL=float (single precision, for FPUs without double; the
- * libm calls then follow the type: sinf, sqrtf, ...). */
+ * e.g. cc -DUNICYCLE_REAL=float -fsingle-precision-constant (single precision, for
+ * FPUs without double; the libm calls then follow the type, sinf, sqrtf, ..., and the flag
+ * of GCC and clang makes the literals float). float or double, no other type. */
 #ifndef UNICYCLE_REAL
 #define UNICYCLE_REAL double
 #endif
@@ -45,16 +46,19 @@ enum {
   UNICYCLE_P_adapt_scale = 15,
   UNICYCLE_P_goal_x = 16,
   UNICYCLE_P_goal_y = 17,
-  UNICYCLE_P_goal_theta = 18
+  UNICYCLE_P_goal_theta = 18,
+  UNICYCLE_P_track_k1 = 19,
+  UNICYCLE_P_track_a = 20,
+  UNICYCLE_P_track_eps = 21
 };
 
 typedef struct {
   unicycle_real theta_hat[2];
   unicycle_real e_w[2];
-  unicycle_real p[19];
+  unicycle_real p[22];
   /* the copy of p the last accepted step checked, and 1.0 once there is one (written by
    * init and the step only; a real, not an int, so that the struct has no padding) */
-  unicycle_real p_checked[19];
+  unicycle_real p_checked[22];
   unicycle_real p_checked_ok;
   /* filled by each accepted step (monitoring): chained coordinates, desired and sliding
    * variables, the kinematic Lyapunov term V2 (35), and 1.0 when tau was saturated */
@@ -102,6 +106,28 @@ void unicycle_controller_set_goal(unicycle_controller_t* c, unicycle_real x,
 int unicycle_controller_step(unicycle_controller_t* c, unicycle_real t,
                                const unicycle_real* q, const unicycle_real* v,
                                unicycle_real dt, unicycle_real* tau);
+
+/* Sizes of the reference of unicycle_controller_step_ref: X_ref, u_ref, du_ref. */
+#define UNICYCLE_NX_REF 3
+#define UNICYCLE_NU_REF 2
+#define UNICYCLE_NDU_REF 2
+
+/* The step with a reference (issue 26): tau = the tracking law at (t, q, v) for the
+ * reference X_ref, u_ref, du_ref (UNICYCLE_NX_REF, _NU_REF, _NDU_REF entries) at time t: the
+ * chained coordinates X, the chained inputs and their time derivatives of a feasible
+ * motion, Xdot_ref = F(X_ref, u_ref), in the frame whose pose (x, y, heading) is in p's
+ * goal entries (c->p[UNICYCLE_P_GOAL_0], ...; unicycle_controller_set_goal). Near rest
+ * at that frame's origin (|X_ref|^2 + |u_ref|^2 <= track_eps^2 / 4) it is the spec's law.
+ * The dynamic layer, the controller states, the check of p and the return codes are
+ * unicycle_controller_step's: a NaN or inf entry of the reference is
+ * UNICYCLE_STEP_BAD_INPUT; tau is written only on OK. The two steps may alternate.
+ * There is no planner in C: make a plan in Python (pkg.plan(q0, goal)) and feed its
+ * samples in, or give X_ref, u_ref, du_ref from a planner of your own. */
+int unicycle_controller_step_ref(unicycle_controller_t* c, unicycle_real t,
+                                   const unicycle_real* q, const unicycle_real* v,
+                                   unicycle_real dt, const unicycle_real* x_ref,
+                                   const unicycle_real* u_ref, const unicycle_real* du_ref,
+                                   unicycle_real* tau);
 
 #ifdef __cplusplus
 }

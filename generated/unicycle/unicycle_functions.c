@@ -33,7 +33,16 @@
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f20 CASADI_PREFIX(f20)
+#define casadi_f21 CASADI_PREFIX(f21)
+#define casadi_f22 CASADI_PREFIX(f22)
+#define casadi_f23 CASADI_PREFIX(f23)
+#define casadi_f24 CASADI_PREFIX(f24)
+#define casadi_f25 CASADI_PREFIX(f25)
+#define casadi_f26 CASADI_PREFIX(f26)
+#define casadi_f27 CASADI_PREFIX(f27)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
@@ -42,6 +51,7 @@
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
+#define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -50,6 +60,7 @@
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -79,6 +90,15 @@ casadi_real casadi_fabs(casadi_real x) {
 #endif
 }
 
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
 casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
 #ifndef casadi_inf
@@ -95,17 +115,18 @@ CASADI_SYMBOL_EXPORT int unicycle_functions_casadi_int_size(void) { return (int)
 CASADI_SYMBOL_EXPORT int unicycle_functions_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {3, 1, 1};
-static const casadi_int casadi_s1[3] = {19, 1, 1};
+static const casadi_int casadi_s1[3] = {22, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 2, 1};
 static const casadi_int casadi_s3[3] = {2, 1, 1};
 static const casadi_int casadi_s4[3] = {1, 1, 1};
 static const casadi_int casadi_s5[13] = 
   {3, 3, 0, 2, 4, 7, 1, 2,
   1, 2, 0, 1, 2};
-static const casadi_int casadi_s6[3] = {9, 1, 1};
-static const casadi_int casadi_s7[3] = {32, 1, 1};
+static const casadi_int casadi_s6[3] = {0, 1, 1};
+static const casadi_int casadi_s7[3] = {9, 1, 1};
+static const casadi_int casadi_s8[3] = {32, 1, 1};
 
-/* unicycle_B3:(q[3],p[19])->(B3[2x2]) */
+/* unicycle_B3:(q[3],p[22])->(B3[2x2]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[1]? arg[1][1] : 0;
@@ -203,7 +224,7 @@ CASADI_SYMBOL_EXPORT int unicycle_B3_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* unicycle_C3:(q[3],v[2],theta[2],p[19])->(C3[2x2]) */
+/* unicycle_C3:(q[3],v[2],theta[2],p[22])->(C3[2x2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[2]? arg[2][0] : 0;
@@ -313,7 +334,7 @@ CASADI_SYMBOL_EXPORT int unicycle_C3_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* unicycle_G3:(q[3],theta[2],p[19])->(G3[2]) */
+/* unicycle_G3:(q[3],theta[2],p[22])->(G3[2]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=0.;
@@ -397,7 +418,7 @@ CASADI_SYMBOL_EXPORT int unicycle_G3_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* unicycle_M3:(q[3],theta[2],p[19])->(M3[2x2]) */
+/* unicycle_M3:(q[3],theta[2],p[22])->(M3[2x2]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[1]? arg[1][1] : 0;
@@ -500,7 +521,7 @@ CASADI_SYMBOL_EXPORT int unicycle_M3_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* unicycle_N:(q[3],v[2],theta[2],p[19])->(N[2x2]) */
+/* unicycle_N:(q[3],v[2],theta[2],p[22])->(N[2x2]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=0.;
@@ -603,7 +624,7 @@ CASADI_SYMBOL_EXPORT int unicycle_N_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* unicycle_Phi:(q[3],v[2],xi[2],xidot[2],p[19])->(Phi[2x2]) */
+/* unicycle_Phi:(q[3],v[2],xi[2],xidot[2],p[22])->(Phi[2x2]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
@@ -731,7 +752,7 @@ CASADI_SYMBOL_EXPORT int unicycle_Phi_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
-/* unicycle_V:(t,q[3],v[2],theta_hat[2],e_w[2],theta[2],p[19])->(V) */
+/* unicycle_V:(t,q[3],v[2],theta_hat[2],e_w[2],theta[2],p[22])->(V) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
@@ -918,8 +939,835 @@ CASADI_SYMBOL_EXPORT int unicycle_V_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* unicycle_Y0:(q[3],v[2],xi[2],xidot[2],p[19])->(Y0[2]) */
+/* unicycle_X:(q[3],p[22])->(X[3]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[0]? arg[0][2] : 0;
+  a1=arg[1]? arg[1][18] : 0;
+  a0=(a0-a1);
+  if (res[0]!=0) res[0][0]=a0;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=arg[1]? arg[1][16] : 0;
+  a2=(a2-a3);
+  a3=cos(a1);
+  a4=(a2*a3);
+  a5=arg[0]? arg[0][1] : 0;
+  a6=arg[1]? arg[1][17] : 0;
+  a5=(a5-a6);
+  a1=sin(a1);
+  a6=(a5*a1);
+  a4=(a4+a6);
+  a6=sin(a0);
+  a7=(a4*a6);
+  a5=(a5*a3);
+  a2=(a2*a1);
+  a5=(a5-a2);
+  a0=cos(a0);
+  a2=(a5*a0);
+  a7=(a7-a2);
+  if (res[0]!=0) res[0][1]=a7;
+  a4=(a4*a0);
+  a5=(a5*a6);
+  a4=(a4+a5);
+  if (res[0]!=0) res[0][2]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_X_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "X";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_X_jacobian:(q[3],p[22])->(dXdq[3x3,7nz]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=arg[0]? arg[0][2] : 0;
+  a1=arg[1]? arg[1][18] : 0;
+  a0=(a0-a1);
+  a2=sin(a0);
+  a3=cos(a1);
+  a4=(a2*a3);
+  a0=cos(a0);
+  a1=sin(a1);
+  a5=(a0*a1);
+  a6=(a4+a5);
+  if (res[0]!=0) res[0][0]=a6;
+  a6=(a0*a3);
+  a7=(a2*a1);
+  a8=(a6-a7);
+  if (res[0]!=0) res[0][1]=a8;
+  a7=(a7-a6);
+  if (res[0]!=0) res[0][2]=a7;
+  a5=(a5+a4);
+  if (res[0]!=0) res[0][3]=a5;
+  a5=1.;
+  if (res[0]!=0) res[0][4]=a5;
+  a5=arg[0]? arg[0][0] : 0;
+  a4=arg[1]? arg[1][16] : 0;
+  a5=(a5-a4);
+  a4=(a5*a3);
+  a7=arg[0]? arg[0][1] : 0;
+  a6=arg[1]? arg[1][17] : 0;
+  a7=(a7-a6);
+  a6=(a7*a1);
+  a4=(a4+a6);
+  a6=(a4*a0);
+  a7=(a7*a3);
+  a5=(a5*a1);
+  a7=(a7-a5);
+  a5=(a7*a2);
+  a6=(a6+a5);
+  if (res[0]!=0) res[0][5]=a6;
+  a7=(a7*a0);
+  a4=(a4*a2);
+  a7=(a7-a4);
+  if (res[0]!=0) res[0][6]=a7;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_jacobian_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_jacobian_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_jacobian_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_jacobian_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_jacobian_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_jacobian_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_X_jacobian_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_jacobian_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_jacobian_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "dXdq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_jacobian_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_jacobian_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_X_newton:(q[3],x[3],p[22])->(q_next[3],residual) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[0]? arg[0][2] : 0;
+  a02=arg[2]? arg[2][18] : 0;
+  a03=(a01-a02);
+  a04=cos(a03);
+  a05=sin(a02);
+  a06=(a04*a05);
+  a07=sin(a03);
+  a02=cos(a02);
+  a08=(a07*a02);
+  a09=(a06+a08);
+  a08=(a08+a06);
+  a06=casadi_sq(a08);
+  a10=(a07*a05);
+  a11=(a04*a02);
+  a12=(a10-a11);
+  a11=(a11-a10);
+  a10=(a12*a11);
+  a06=(a06-a10);
+  a10=(a09/a06);
+  a13=arg[2]? arg[2][16] : 0;
+  a13=(a00-a13);
+  a14=(a13*a02);
+  a15=arg[0]? arg[0][1] : 0;
+  a16=arg[2]? arg[2][17] : 0;
+  a16=(a15-a16);
+  a17=(a16*a05);
+  a14=(a14+a17);
+  a17=(a14*a07);
+  a16=(a16*a02);
+  a13=(a13*a05);
+  a16=(a16-a13);
+  a13=(a16*a04);
+  a05=(a17-a13);
+  a02=arg[1]? arg[1][1] : 0;
+  a05=(a05-a02);
+  a10=(a10*a05);
+  a14=(a14*a04);
+  a16=(a16*a07);
+  a14=(a14+a16);
+  a09=(a14*a09);
+  a13=(a13-a17);
+  a17=(a12*a13);
+  a09=(a09-a17);
+  a09=(a09/a06);
+  a17=arg[1]? arg[1][0] : 0;
+  a03=(a03-a17);
+  a09=(a09*a03);
+  a10=(a10-a09);
+  a12=(a12/a06);
+  a09=arg[1]? arg[1][2] : 0;
+  a09=(a14-a09);
+  a12=(a12*a09);
+  a10=(a10-a12);
+  a00=(a00-a10);
+  if (res[0]!=0) res[0][0]=a00;
+  a14=(a14*a11);
+  a13=(a08*a13);
+  a14=(a14-a13);
+  a14=(a14/a06);
+  a14=(a14*a03);
+  a11=(a11/a06);
+  a11=(a11*a05);
+  a14=(a14-a11);
+  a08=(a08/a06);
+  a08=(a08*a09);
+  a14=(a14+a08);
+  a15=(a15-a14);
+  if (res[0]!=0) res[0][1]=a15;
+  a01=(a01-a03);
+  if (res[0]!=0) res[0][2]=a01;
+  a03=casadi_fabs(a03);
+  a05=casadi_fabs(a05);
+  a03=casadi_fmax(a03,a05);
+  a09=casadi_fabs(a09);
+  a03=casadi_fmax(a03,a09);
+  if (res[1]!=0) res[1][0]=a03;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_newton_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_newton_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_X_newton_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_newton_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "x";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_newton_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q_next";
+    case 1: return "residual";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_newton_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_newton_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_X_newton_path:(q[3],x[3],p[22])->(q_next[3]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[0]? arg[0][2] : 0;
+  a02=arg[2]? arg[2][18] : 0;
+  a03=(a01-a02);
+  a04=cos(a03);
+  a05=sin(a02);
+  a06=(a04*a05);
+  a07=sin(a03);
+  a08=cos(a02);
+  a09=(a07*a08);
+  a10=(a06+a09);
+  a09=(a09+a06);
+  a06=casadi_sq(a09);
+  a11=(a07*a05);
+  a12=(a04*a08);
+  a13=(a11-a12);
+  a12=(a12-a11);
+  a11=(a13*a12);
+  a06=(a06-a11);
+  a11=(a10/a06);
+  a14=arg[2]? arg[2][16] : 0;
+  a15=(a00-a14);
+  a16=(a15*a08);
+  a17=arg[0]? arg[0][1] : 0;
+  a18=arg[2]? arg[2][17] : 0;
+  a19=(a17-a18);
+  a20=(a19*a05);
+  a16=(a16+a20);
+  a20=(a16*a07);
+  a19=(a19*a08);
+  a15=(a15*a05);
+  a19=(a19-a15);
+  a15=(a19*a04);
+  a21=(a20-a15);
+  a22=arg[1]? arg[1][1] : 0;
+  a21=(a21-a22);
+  a11=(a11*a21);
+  a16=(a16*a04);
+  a19=(a19*a07);
+  a16=(a16+a19);
+  a10=(a16*a10);
+  a15=(a15-a20);
+  a20=(a13*a15);
+  a10=(a10-a20);
+  a10=(a10/a06);
+  a20=arg[1]? arg[1][0] : 0;
+  a03=(a03-a20);
+  a10=(a10*a03);
+  a11=(a11-a10);
+  a13=(a13/a06);
+  a10=arg[1]? arg[1][2] : 0;
+  a19=(a16-a10);
+  a13=(a13*a19);
+  a11=(a11-a13);
+  a00=(a00-a11);
+  a01=(a01-a03);
+  a11=(a01-a02);
+  a13=cos(a11);
+  a07=(a13*a05);
+  a04=sin(a11);
+  a23=(a04*a08);
+  a24=(a07+a23);
+  a23=(a23+a07);
+  a07=casadi_sq(a23);
+  a25=(a04*a05);
+  a26=(a13*a08);
+  a27=(a25-a26);
+  a26=(a26-a25);
+  a25=(a27*a26);
+  a07=(a07-a25);
+  a25=(a24/a07);
+  a28=(a00-a14);
+  a29=(a28*a08);
+  a16=(a16*a12);
+  a15=(a09*a15);
+  a16=(a16-a15);
+  a16=(a16/a06);
+  a16=(a16*a03);
+  a12=(a12/a06);
+  a12=(a12*a21);
+  a16=(a16-a12);
+  a09=(a09/a06);
+  a09=(a09*a19);
+  a16=(a16+a09);
+  a17=(a17-a16);
+  a16=(a17-a18);
+  a09=(a16*a05);
+  a29=(a29+a09);
+  a09=(a29*a04);
+  a16=(a16*a08);
+  a28=(a28*a05);
+  a16=(a16-a28);
+  a28=(a16*a13);
+  a19=(a09-a28);
+  a19=(a19-a22);
+  a25=(a25*a19);
+  a29=(a29*a13);
+  a16=(a16*a04);
+  a29=(a29+a16);
+  a24=(a29*a24);
+  a28=(a28-a09);
+  a09=(a27*a28);
+  a24=(a24-a09);
+  a24=(a24/a07);
+  a11=(a11-a20);
+  a24=(a24*a11);
+  a25=(a25-a24);
+  a27=(a27/a07);
+  a24=(a29-a10);
+  a27=(a27*a24);
+  a25=(a25-a27);
+  a00=(a00-a25);
+  a01=(a01-a11);
+  a25=(a01-a02);
+  a27=cos(a25);
+  a09=(a27*a05);
+  a16=sin(a25);
+  a04=(a16*a08);
+  a13=(a09+a04);
+  a04=(a04+a09);
+  a09=casadi_sq(a04);
+  a06=(a16*a05);
+  a12=(a27*a08);
+  a21=(a06-a12);
+  a12=(a12-a06);
+  a06=(a21*a12);
+  a09=(a09-a06);
+  a06=(a13/a09);
+  a03=(a00-a14);
+  a15=(a03*a08);
+  a29=(a29*a26);
+  a28=(a23*a28);
+  a29=(a29-a28);
+  a29=(a29/a07);
+  a29=(a29*a11);
+  a26=(a26/a07);
+  a26=(a26*a19);
+  a29=(a29-a26);
+  a23=(a23/a07);
+  a23=(a23*a24);
+  a29=(a29+a23);
+  a17=(a17-a29);
+  a29=(a17-a18);
+  a23=(a29*a05);
+  a15=(a15+a23);
+  a23=(a15*a16);
+  a29=(a29*a08);
+  a03=(a03*a05);
+  a29=(a29-a03);
+  a03=(a29*a27);
+  a24=(a23-a03);
+  a24=(a24-a22);
+  a06=(a06*a24);
+  a15=(a15*a27);
+  a29=(a29*a16);
+  a15=(a15+a29);
+  a13=(a15*a13);
+  a03=(a03-a23);
+  a23=(a21*a03);
+  a13=(a13-a23);
+  a13=(a13/a09);
+  a25=(a25-a20);
+  a13=(a13*a25);
+  a06=(a06-a13);
+  a21=(a21/a09);
+  a13=(a15-a10);
+  a21=(a21*a13);
+  a06=(a06-a21);
+  a00=(a00-a06);
+  a01=(a01-a25);
+  a06=(a01-a02);
+  a21=cos(a06);
+  a23=(a21*a05);
+  a29=sin(a06);
+  a16=(a29*a08);
+  a27=(a23+a16);
+  a16=(a16+a23);
+  a23=casadi_sq(a16);
+  a07=(a29*a05);
+  a26=(a21*a08);
+  a19=(a07-a26);
+  a26=(a26-a07);
+  a07=(a19*a26);
+  a23=(a23-a07);
+  a07=(a27/a23);
+  a11=(a00-a14);
+  a28=(a11*a08);
+  a15=(a15*a12);
+  a03=(a04*a03);
+  a15=(a15-a03);
+  a15=(a15/a09);
+  a15=(a15*a25);
+  a12=(a12/a09);
+  a12=(a12*a24);
+  a15=(a15-a12);
+  a04=(a04/a09);
+  a04=(a04*a13);
+  a15=(a15+a04);
+  a17=(a17-a15);
+  a15=(a17-a18);
+  a04=(a15*a05);
+  a28=(a28+a04);
+  a04=(a28*a29);
+  a15=(a15*a08);
+  a11=(a11*a05);
+  a15=(a15-a11);
+  a11=(a15*a21);
+  a13=(a04-a11);
+  a13=(a13-a22);
+  a07=(a07*a13);
+  a28=(a28*a21);
+  a15=(a15*a29);
+  a28=(a28+a15);
+  a27=(a28*a27);
+  a11=(a11-a04);
+  a04=(a19*a11);
+  a27=(a27-a04);
+  a27=(a27/a23);
+  a06=(a06-a20);
+  a27=(a27*a06);
+  a07=(a07-a27);
+  a19=(a19/a23);
+  a27=(a28-a10);
+  a19=(a19*a27);
+  a07=(a07-a19);
+  a00=(a00-a07);
+  a01=(a01-a06);
+  a07=(a01-a02);
+  a19=cos(a07);
+  a04=(a19*a05);
+  a15=sin(a07);
+  a29=(a15*a08);
+  a21=(a04+a29);
+  a29=(a29+a04);
+  a04=casadi_sq(a29);
+  a09=(a15*a05);
+  a12=(a19*a08);
+  a24=(a09-a12);
+  a12=(a12-a09);
+  a09=(a24*a12);
+  a04=(a04-a09);
+  a09=(a21/a04);
+  a25=(a00-a14);
+  a03=(a25*a08);
+  a28=(a28*a26);
+  a11=(a16*a11);
+  a28=(a28-a11);
+  a28=(a28/a23);
+  a28=(a28*a06);
+  a26=(a26/a23);
+  a26=(a26*a13);
+  a28=(a28-a26);
+  a16=(a16/a23);
+  a16=(a16*a27);
+  a28=(a28+a16);
+  a17=(a17-a28);
+  a28=(a17-a18);
+  a16=(a28*a05);
+  a03=(a03+a16);
+  a16=(a03*a15);
+  a28=(a28*a08);
+  a25=(a25*a05);
+  a28=(a28-a25);
+  a25=(a28*a19);
+  a27=(a16-a25);
+  a27=(a27-a22);
+  a09=(a09*a27);
+  a03=(a03*a19);
+  a28=(a28*a15);
+  a03=(a03+a28);
+  a21=(a03*a21);
+  a25=(a25-a16);
+  a16=(a24*a25);
+  a21=(a21-a16);
+  a21=(a21/a04);
+  a07=(a07-a20);
+  a21=(a21*a07);
+  a09=(a09-a21);
+  a24=(a24/a04);
+  a21=(a03-a10);
+  a24=(a24*a21);
+  a09=(a09-a24);
+  a00=(a00-a09);
+  a01=(a01-a07);
+  a02=(a01-a02);
+  a09=cos(a02);
+  a24=(a09*a05);
+  a16=sin(a02);
+  a28=(a16*a08);
+  a15=(a24+a28);
+  a28=(a28+a24);
+  a24=casadi_sq(a28);
+  a19=(a16*a05);
+  a23=(a09*a08);
+  a26=(a19-a23);
+  a23=(a23-a19);
+  a19=(a26*a23);
+  a24=(a24-a19);
+  a19=(a15/a24);
+  a14=(a00-a14);
+  a13=(a14*a08);
+  a03=(a03*a12);
+  a25=(a29*a25);
+  a03=(a03-a25);
+  a03=(a03/a04);
+  a03=(a03*a07);
+  a12=(a12/a04);
+  a12=(a12*a27);
+  a03=(a03-a12);
+  a29=(a29/a04);
+  a29=(a29*a21);
+  a03=(a03+a29);
+  a17=(a17-a03);
+  a18=(a17-a18);
+  a03=(a18*a05);
+  a13=(a13+a03);
+  a03=(a13*a16);
+  a18=(a18*a08);
+  a14=(a14*a05);
+  a18=(a18-a14);
+  a14=(a18*a09);
+  a05=(a03-a14);
+  a05=(a05-a22);
+  a19=(a19*a05);
+  a13=(a13*a09);
+  a18=(a18*a16);
+  a13=(a13+a18);
+  a15=(a13*a15);
+  a14=(a14-a03);
+  a03=(a26*a14);
+  a15=(a15-a03);
+  a15=(a15/a24);
+  a02=(a02-a20);
+  a15=(a15*a02);
+  a19=(a19-a15);
+  a26=(a26/a24);
+  a10=(a13-a10);
+  a26=(a26*a10);
+  a19=(a19-a26);
+  a00=(a00-a19);
+  if (res[0]!=0) res[0][0]=a00;
+  a13=(a13*a23);
+  a14=(a28*a14);
+  a13=(a13-a14);
+  a13=(a13/a24);
+  a13=(a13*a02);
+  a23=(a23/a24);
+  a23=(a23*a05);
+  a13=(a13-a23);
+  a28=(a28/a24);
+  a28=(a28*a10);
+  a13=(a13+a28);
+  a17=(a17-a13);
+  if (res[0]!=0) res[0][1]=a17;
+  a01=(a01-a02);
+  if (res[0]!=0) res[0][2]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_path(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_path_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_path_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_path_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_X_newton_path_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_newton_path_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_X_newton_path_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_X_newton_path_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_newton_path_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "x";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_X_newton_path_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_newton_path_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_X_newton_path_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_path_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_X_newton_path_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_Y0:(q[3],v[2],xi[2],xidot[2],p[22])->(Y0[2]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=0.;
   if (res[0]!=0) res[0][0]=a0;
@@ -928,7 +1776,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Y0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Y0_checkout(void) {
@@ -1006,8 +1854,8 @@ CASADI_SYMBOL_EXPORT int unicycle_Y0_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* unicycle_Z:(q[3],p[19])->(Z[3]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_Z:(q[3],p[22])->(Z[3]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][2] : 0;
   a1=arg[1]? arg[1][18] : 0;
@@ -1041,7 +1889,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Z(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Z_checkout(void) {
@@ -1113,8 +1961,8 @@ CASADI_SYMBOL_EXPORT int unicycle_Z_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* unicycle_Z_jacobian:(q[3],p[19])->(dZdq[3x3,7nz]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_Z_jacobian:(q[3],p[22])->(dZdq[3x3,7nz]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[0]? arg[0][2] : 0;
   a1=arg[1]? arg[1][18] : 0;
@@ -1161,7 +2009,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Z_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_Z_jacobian_checkout(void) {
@@ -1233,8 +2081,8 @@ CASADI_SYMBOL_EXPORT int unicycle_Z_jacobian_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* unicycle_controller:(t,q[3],v[2],theta_hat[2],e_w[2],p[19])->(tau[2],s[2],u_d[2],theta_hat_dot[2],e_w_dot[2]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_controller:(t,q[3],v[2],theta_hat[2],e_w[2],p[22])->(tau[2],s[2],u_d[2],theta_hat_dot[2],e_w_dot[2]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -1420,7 +2268,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_controller_checkout(void) {
@@ -1508,8 +2356,86 @@ CASADI_SYMBOL_EXPORT int unicycle_controller_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* unicycle_goal_q:(p[19])->(q[3]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_domain:(q[3],p[22])->(domain[0]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_domain(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_domain_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_domain_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_domain_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_domain_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_domain_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_domain_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_domain_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_domain_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_domain_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "domain";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_domain_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_domain_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_domain_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_domain_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_goal_q:(p[22])->(q[3]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][16] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -1521,7 +2447,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_goal_q(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_goal_q_checkout(void) {
@@ -1591,8 +2517,203 @@ CASADI_SYMBOL_EXPORT int unicycle_goal_q_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* unicycle_plant:(q[3],v[2],tau[2],d[2],theta[2],p[19])->(qdot[3],vdot[2]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_plan_rates:(q[3],u[2],du[2],p[22])->(v[2],dv[2],qdot[3],qddot[3]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[3]? arg[3][16] : 0;
+  a00=(a00-a01);
+  a01=arg[3]? arg[3][18] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=arg[0]? arg[0][1] : 0;
+  a05=arg[3]? arg[3][17] : 0;
+  a04=(a04-a05);
+  a05=sin(a01);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  a06=arg[0]? arg[0][2] : 0;
+  a01=(a06-a01);
+  a07=sin(a01);
+  a08=(a03*a07);
+  a04=(a04*a02);
+  a00=(a00*a05);
+  a04=(a04-a00);
+  a01=cos(a01);
+  a00=(a04*a01);
+  a08=(a08-a00);
+  a00=arg[1]? arg[1][0] : 0;
+  a09=(a08*a00);
+  a10=arg[1]? arg[1][1] : 0;
+  a09=(a09+a10);
+  if (res[0]!=0) res[0][0]=a09;
+  if (res[0]!=0) res[0][1]=a00;
+  a10=(a01*a00);
+  a11=(a05*a10);
+  a12=(a07*a00);
+  a13=(a02*a12);
+  a11=(a11+a13);
+  a13=cos(a06);
+  a14=(a13*a09);
+  a11=(a11*a14);
+  a12=(a05*a12);
+  a10=(a02*a10);
+  a12=(a12-a10);
+  a06=sin(a06);
+  a10=(a06*a09);
+  a12=(a12*a10);
+  a11=(a11+a12);
+  a12=(a04*a00);
+  a12=(a07*a12);
+  a15=(a03*a00);
+  a15=(a01*a15);
+  a12=(a12+a15);
+  a12=(a12*a00);
+  a11=(a11+a12);
+  a12=arg[2]? arg[2][0] : 0;
+  a15=(a08*a12);
+  a16=arg[2]? arg[2][1] : 0;
+  a15=(a15+a16);
+  a11=(a11+a15);
+  if (res[1]!=0) res[1][0]=a11;
+  if (res[1]!=0) res[1][1]=a12;
+  if (res[2]!=0) res[2][0]=a14;
+  if (res[2]!=0) res[2][1]=a10;
+  if (res[2]!=0) res[2][2]=a00;
+  a11=(a07*a02);
+  a15=(a01*a05);
+  a11=(a11+a15);
+  a11=(a00*a11);
+  a15=(a13*a11);
+  a15=(a15*a14);
+  a05=(a07*a05);
+  a02=(a01*a02);
+  a05=(a05-a02);
+  a05=(a00*a05);
+  a02=(a13*a05);
+  a02=(a02*a10);
+  a15=(a15+a02);
+  a03=(a03*a01);
+  a04=(a04*a07);
+  a03=(a03+a04);
+  a03=(a00*a03);
+  a04=(a13*a03);
+  a07=(a09*a06);
+  a04=(a04-a07);
+  a04=(a04*a00);
+  a15=(a15+a04);
+  a04=(a13*a08);
+  a04=(a04*a12);
+  a07=(a13*a16);
+  a04=(a04+a07);
+  a15=(a15+a04);
+  if (res[3]!=0) res[3][0]=a15;
+  a11=(a06*a11);
+  a11=(a11*a14);
+  a05=(a06*a05);
+  a05=(a05*a10);
+  a11=(a11+a05);
+  a09=(a09*a13);
+  a03=(a06*a03);
+  a09=(a09+a03);
+  a09=(a09*a00);
+  a11=(a11+a09);
+  a08=(a06*a08);
+  a08=(a08*a12);
+  a06=(a06*a16);
+  a08=(a08+a06);
+  a11=(a11+a08);
+  if (res[3]!=0) res[3][1]=a11;
+  if (res[3]!=0) res[3][2]=a12;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plan_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plan_rates_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plan_rates_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plan_rates_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plan_rates_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_plan_rates_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_plan_rates_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_plan_rates_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_plan_rates_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "u";
+    case 2: return "du";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_plan_rates_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "v";
+    case 1: return "dv";
+    case 2: return "qdot";
+    case 3: return "qddot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_plan_rates_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    case 3: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_plan_rates_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plan_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plan_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_plant:(q[3],v[2],tau[2],d[2],theta[2],p[22])->(qdot[3],vdot[2]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][2] : 0;
   a1=cos(a0);
@@ -1632,7 +2753,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_plant(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_plant_checkout(void) {
@@ -1714,8 +2835,200 @@ CASADI_SYMBOL_EXPORT int unicycle_plant_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* unicycle_q_of_xz:(x[9],p[19])->(q[3],v[2]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_plant_rk4:(q[3],v[2],tau[2],d[2],theta[2],p[22],h)->(q_next[3],v_next[2]) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[6]? arg[6][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[0]? arg[0][2] : 0;
+  a04=cos(a03);
+  a05=arg[1]? arg[1][0] : 0;
+  a04=(a04*a05);
+  a06=2.;
+  a06=(a01/a06);
+  a07=arg[1]? arg[1][1] : 0;
+  a08=(a06*a07);
+  a08=(a03+a08);
+  a09=cos(a08);
+  a10=arg[4]? arg[4][1] : 0;
+  a11=arg[2]? arg[2][0] : 0;
+  a12=arg[5]? arg[5][0] : 0;
+  a13=(a11/a12);
+  a14=arg[2]? arg[2][1] : 0;
+  a15=(a14/a12);
+  a13=(a13+a15);
+  a15=arg[3]? arg[3][0] : 0;
+  a13=(a13-a15);
+  a13=(a10*a13);
+  a15=arg[4]? arg[4][0] : 0;
+  a10=(a15*a10);
+  a13=(a13/a10);
+  a16=(a06*a13);
+  a16=(a05+a16);
+  a09=(a09*a16);
+  a09=(2.*a09);
+  a04=(a04+a09);
+  a09=arg[5]? arg[5][1] : 0;
+  a09=(a09/a12);
+  a11=(a09*a11);
+  a09=(a09*a14);
+  a11=(a11-a09);
+  a09=arg[3]? arg[3][1] : 0;
+  a11=(a11-a09);
+  a15=(a15*a11);
+  a15=(a15/a10);
+  a10=(a06*a15);
+  a10=(a07+a10);
+  a06=(a06*a10);
+  a06=(a03+a06);
+  a11=cos(a06);
+  a11=(a11*a16);
+  a11=(2.*a11);
+  a04=(a04+a11);
+  a11=(a01*a10);
+  a11=(a03+a11);
+  a09=cos(a11);
+  a14=(a01*a13);
+  a14=(a05+a14);
+  a09=(a09*a14);
+  a04=(a04+a09);
+  a04=(a02*a04);
+  a00=(a00+a04);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][1] : 0;
+  a04=sin(a03);
+  a04=(a04*a05);
+  a08=sin(a08);
+  a08=(a08*a16);
+  a08=(2.*a08);
+  a04=(a04+a08);
+  a06=sin(a06);
+  a06=(a06*a16);
+  a06=(2.*a06);
+  a04=(a04+a06);
+  a11=sin(a11);
+  a11=(a11*a14);
+  a04=(a04+a11);
+  a04=(a02*a04);
+  a00=(a00+a04);
+  if (res[0]!=0) res[0][1]=a00;
+  a10=(2.*a10);
+  a00=(a07+a10);
+  a00=(a00+a10);
+  a01=(a01*a15);
+  a01=(a07+a01);
+  a00=(a00+a01);
+  a00=(a02*a00);
+  a03=(a03+a00);
+  if (res[0]!=0) res[0][2]=a03;
+  a03=3.;
+  a00=(a03*a13);
+  a01=(2.*a13);
+  a00=(a00+a01);
+  a00=(a00+a13);
+  a00=(a02*a00);
+  a05=(a05+a00);
+  if (res[1]!=0) res[1][0]=a05;
+  a03=(a03*a15);
+  a05=(2.*a15);
+  a03=(a03+a05);
+  a03=(a03+a15);
+  a02=(a02*a03);
+  a07=(a07+a02);
+  if (res[1]!=0) res[1][1]=a07;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plant_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plant_rk4_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plant_rk4_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plant_rk4_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_plant_rk4_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_plant_rk4_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_plant_rk4_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_plant_rk4_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_plant_rk4_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "v";
+    case 2: return "tau";
+    case 3: return "d";
+    case 4: return "theta";
+    case 5: return "p";
+    case 6: return "h";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_plant_rk4_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q_next";
+    case 1: return "v_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_plant_rk4_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s1;
+    case 6: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_plant_rk4_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plant_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_plant_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_q_of_xz:(x[9],p[22])->(q[3],v[2]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[0]? arg[0][0] : 0;
@@ -1758,7 +3071,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_q_of_xz(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_q_of_xz_checkout(void) {
@@ -1802,7 +3115,7 @@ CASADI_SYMBOL_EXPORT const char* unicycle_q_of_xz_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* unicycle_q_of_xz_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     case 1: return casadi_s1;
     default: return 0;
   }
@@ -1833,7 +3146,7 @@ CASADI_SYMBOL_EXPORT int unicycle_q_of_xz_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* unicycle_spec_info:()->(sha256[32],tau_max) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3;
   a0=181.;
   if (res[0]!=0) res[0][0]=a0;
@@ -1902,7 +3215,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_spec_info(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_spec_info_checkout(void) {
@@ -1950,7 +3263,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* unicycle_spec_info_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s7;
+    case 0: return casadi_s8;
     case 1: return casadi_s4;
     default: return 0;
   }
@@ -1972,8 +3285,8 @@ CASADI_SYMBOL_EXPORT int unicycle_spec_info_work_bytes(casadi_int *sz_arg, casad
   return 0;
 }
 
-/* unicycle_step:(t,q[3],v[2],theta_hat[2],e_w[2],p[19],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_step:(t,q[3],v[2],theta_hat[2],e_w[2],p[22],dt)->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -2233,7 +3546,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_step_checkout(void) {
@@ -2331,8 +3644,636 @@ CASADI_SYMBOL_EXPORT int unicycle_step_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* unicycle_theta_base:(theta[2],p[19])->(theta_base[2]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_step_ref:(t,q[3],v[2],theta_hat[2],e_w[2],p[22],dt,x_ref[3],u_ref[2],du_ref[2])->(tau[2],theta_hat_next[2],e_w_next[2],status,Z[3],u_d[2],s[2],V2,saturated) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65;
+  a00=5.0000000000000000e-01;
+  a01=arg[5]? arg[5][0] : 0;
+  a02=(a00*a01);
+  a03=arg[5]? arg[5][1] : 0;
+  a04=(a02/a03);
+  a05=arg[1]? arg[1][0] : 0;
+  a06=arg[5]? arg[5][16] : 0;
+  a06=(a05-a06);
+  a07=arg[5]? arg[5][18] : 0;
+  a08=cos(a07);
+  a09=(a06*a08);
+  a10=arg[1]? arg[1][1] : 0;
+  a11=arg[5]? arg[5][17] : 0;
+  a11=(a10-a11);
+  a12=sin(a07);
+  a13=(a11*a12);
+  a09=(a09+a13);
+  a13=arg[1]? arg[1][2] : 0;
+  a07=(a13-a07);
+  a14=sin(a07);
+  a15=(a09*a14);
+  a11=(a11*a08);
+  a06=(a06*a12);
+  a11=(a11-a06);
+  a06=cos(a07);
+  a12=(a11*a06);
+  a08=(a15-a12);
+  a16=arg[2]? arg[2][0] : 0;
+  a17=arg[2]? arg[2][1] : 0;
+  a12=(a12-a15);
+  a12=(a17*a12);
+  a12=(a16+a12);
+  a15=-2.;
+  a18=(a15*a08);
+  a09=(a09*a06);
+  a11=(a11*a14);
+  a09=(a09+a11);
+  a18=(a18*a09);
+  a11=arg[5]? arg[5][4] : 0;
+  a18=(a18*a11);
+  a14=arg[0]? arg[0][0] : 0;
+  a06=sin(a14);
+  a18=(a18*a06);
+  a19=arg[5]? arg[5][3] : 0;
+  a18=(a18-a19);
+  a20=4.;
+  a21=arg[8]? arg[8][0] : 0;
+  a22=casadi_sq(a21);
+  a23=(a20*a22);
+  a24=arg[8]? arg[8][1] : 0;
+  a25=casadi_sq(a24);
+  a26=(a20*a25);
+  a23=(a23+a26);
+  a26=arg[7]? arg[7][0] : 0;
+  a27=casadi_sq(a26);
+  a28=(a20*a27);
+  a23=(a23+a28);
+  a28=arg[7]? arg[7][1] : 0;
+  a29=casadi_sq(a28);
+  a30=(a20*a29);
+  a23=(a23+a30);
+  a30=arg[7]? arg[7][2] : 0;
+  a31=casadi_sq(a30);
+  a32=(a20*a31);
+  a23=(a23+a32);
+  a32=arg[5]? arg[5][21] : 0;
+  a33=casadi_sq(a32);
+  a23=(a23<=a33);
+  a34=1.;
+  a35=(a23?a34:0);
+  a36=(!a23);
+  a37=(a22+a25);
+  a37=(a37+a27);
+  a37=(a37+a29);
+  a37=(a37+a31);
+  a37=(a33<=a37);
+  a38=(!a37);
+  a39=-4.7407407407407405e+01;
+  a22=(a33-a22);
+  a22=(a22-a25);
+  a22=(a22-a27);
+  a22=(a22-a29);
+  a22=(a22-a31);
+  a31=casadi_sq(a22);
+  a29=casadi_sq(a31);
+  a39=(a39*a29);
+  a27=casadi_sq(a33);
+  a25=casadi_sq(a27);
+  a39=(a39/a25);
+  a40=2.3703703703703702e+01;
+  a41=(a22*a31);
+  a40=(a40*a41);
+  a33=(a32*a33);
+  a33=casadi_sq(a33);
+  a40=(a40/a33);
+  a39=(a39+a40);
+  a40=2.5283950617283949e+01;
+  a22=(a22*a29);
+  a40=(a40*a22);
+  a32=(a32*a27);
+  a32=casadi_sq(a32);
+  a40=(a40/a32);
+  a39=(a39+a40);
+  a38=(a38?a39:0);
+  a36=(a36?a38:0);
+  a35=(a35+a36);
+  a18=(a18*a35);
+  a36=(a34-a35);
+  a38=(a15*a36);
+  a39=casadi_fabs(a21);
+  a38=(a38*a39);
+  a40=arg[5]? arg[5][20] : 0;
+  a38=(a38*a40);
+  a18=(a18+a38);
+  a18=(a12*a18);
+  a37=(a37||a23);
+  a37=(!a37);
+  a23=arg[4]? arg[4][0] : 0;
+  a38=arg[5]? arg[5][8] : 0;
+  a27=(a23*a38);
+  a22=arg[4]? arg[4][1] : 0;
+  a42=arg[5]? arg[5][9] : 0;
+  a43=(a22*a42);
+  a44=(a27+a43);
+  a19=(a09*a19);
+  a44=(a44-a19);
+  a19=casadi_sq(a08);
+  a45=casadi_sq(a09);
+  a46=(a19+a45);
+  a47=(a46*a06);
+  a48=arg[5]? arg[5][2] : 0;
+  a49=(a07*a48);
+  a47=(a47-a49);
+  a49=(a08*a47);
+  a49=(a49*a11);
+  a44=(a44-a49);
+  a49=-2.5283950617283949e+02;
+  a49=(a49*a29);
+  a29=(a49*a26);
+  a29=(a29/a32);
+  a50=-1.4222222222222223e+02;
+  a50=(a50*a31);
+  a31=(a50*a26);
+  a31=(a31/a33);
+  a29=(a29+a31);
+  a31=3.7925925925925924e+02;
+  a31=(a31*a41);
+  a41=(a31*a26);
+  a41=(a41/a25);
+  a29=(a29+a41);
+  a41=(a44*a29);
+  a51=(a09-a30);
+  a51=(a15*a51);
+  a52=(a51*a39);
+  a52=(a52*a40);
+  a53=casadi_sq(a40);
+  a54=(a08-a28);
+  a54=(a53*a54);
+  a55=(a54*a21);
+  a52=(a52-a55);
+  a52=(a52+a24);
+  a55=(a52*a29);
+  a41=(a41-a55);
+  a41=(a41*a21);
+  a41=(a37?a41:0);
+  a18=(a18+a41);
+  a51=(a51*a40);
+  a41=casadi_sign(a21);
+  a51=(a51*a41);
+  a51=(a51-a54);
+  a51=(a36*a51);
+  a54=(a49*a21);
+  a54=(a54/a32);
+  a41=(a50*a21);
+  a41=(a41/a33);
+  a54=(a54+a41);
+  a41=(a31*a21);
+  a41=(a41/a25);
+  a54=(a54+a41);
+  a41=(a44*a54);
+  a41=(a37?a41:0);
+  a51=(a51+a41);
+  a41=(a52*a54);
+  a41=(-a41);
+  a41=(a37?a41:0);
+  a51=(a51+a41);
+  a41=arg[9]? arg[9][0] : 0;
+  a51=(a51*a41);
+  a18=(a18+a51);
+  a51=(a49*a30);
+  a51=(a51/a32);
+  a55=(a50*a30);
+  a55=(a55/a33);
+  a51=(a51+a55);
+  a55=(a31*a30);
+  a55=(a55/a25);
+  a51=(a51+a55);
+  a55=(a44*a51);
+  a56=(a52*a51);
+  a55=(a55-a56);
+  a55=(a37?a55:0);
+  a56=(2.*a36);
+  a56=(a56*a39);
+  a56=(a56*a40);
+  a55=(a55+a56);
+  a55=(a55*a24);
+  a18=(a18+a55);
+  a55=(a49*a24);
+  a55=(a55/a32);
+  a56=(a50*a24);
+  a56=(a56/a33);
+  a55=(a55+a56);
+  a56=(a31*a24);
+  a56=(a56/a25);
+  a55=(a55+a56);
+  a56=(a44*a55);
+  a56=(a37?a56:0);
+  a56=(a36+a56);
+  a40=(a52*a55);
+  a40=(-a40);
+  a40=(a37?a40:0);
+  a56=(a56+a40);
+  a40=arg[9]? arg[9][1] : 0;
+  a56=(a56*a40);
+  a18=(a18+a56);
+  a56=(a07-a26);
+  a57=arg[5]? arg[5][19] : 0;
+  a56=(a56*a57);
+  a56=(a21-a56);
+  a58=(a36*a56);
+  a59=(a17-a58);
+  a60=(a47*a35);
+  a59=(a59-a60);
+  a38=(a59*a38);
+  a18=(a18-a38);
+  a61=(a36*a52);
+  a62=(a12-a61);
+  a63=(a44*a35);
+  a62=(a62-a63);
+  a42=(a62*a42);
+  a18=(a18-a42);
+  a64=(a17*a09);
+  a15=(a15*a19);
+  a15=(a15*a11);
+  a15=(a15*a06);
+  a65=(a47*a11);
+  a15=(a15-a65);
+  a15=(a15*a35);
+  a53=(a53*a36);
+  a53=(a53*a21);
+  a15=(a15-a53);
+  a64=(a64*a15);
+  a18=(a18+a64);
+  a38=(a38*a35);
+  a18=(a18+a38);
+  a42=(a42*a35);
+  a18=(a18+a42);
+  a49=(a49*a28);
+  a49=(a49/a32);
+  a50=(a50*a28);
+  a50=(a50/a33);
+  a49=(a49+a50);
+  a31=(a31*a28);
+  a31=(a31/a25);
+  a49=(a49+a31);
+  a44=(a44*a49);
+  a52=(a52*a49);
+  a44=(a44-a52);
+  a44=(a37?a44:0);
+  a44=(a44+a53);
+  a44=(a44*a21);
+  a44=(a44*a30);
+  a18=(a18+a44);
+  a44=(a17*a08);
+  a44=(a44*a48);
+  a44=(a44*a11);
+  a44=(a44*a35);
+  a18=(a18+a44);
+  a44=(a08*a46);
+  a44=(a44*a11);
+  a44=(a44*a35);
+  a53=cos(a14);
+  a44=(a44*a53);
+  a18=(a18-a44);
+  a44=(a47*a55);
+  a55=(a56*a55);
+  a44=(a44-a55);
+  a44=(a44*a40);
+  a44=(a37?a44:0);
+  a57=(a36*a57);
+  a48=(a48*a35);
+  a48=(a57+a48);
+  a48=(a17*a48);
+  a44=(a44-a48);
+  a48=(a47*a51);
+  a51=(a56*a51);
+  a48=(a48-a51);
+  a48=(a48*a24);
+  a48=(a37?a48:0);
+  a44=(a44+a48);
+  a48=(a47*a29);
+  a48=(a37?a48:0);
+  a57=(a57+a48);
+  a29=(a56*a29);
+  a29=(-a29);
+  a29=(a37?a29:0);
+  a57=(a57+a29);
+  a57=(a57*a21);
+  a44=(a44+a57);
+  a57=(a47*a54);
+  a57=(a37?a57:0);
+  a36=(a36+a57);
+  a54=(a56*a54);
+  a54=(-a54);
+  a54=(a37?a54:0);
+  a36=(a36+a54);
+  a36=(a36*a41);
+  a44=(a44+a36);
+  a36=arg[5]? arg[5][6] : 0;
+  a54=(a59*a36);
+  a44=(a44-a54);
+  a54=arg[5]? arg[5][7] : 0;
+  a57=(a62*a54);
+  a44=(a44-a57);
+  a46=(a46*a35);
+  a46=(a46*a53);
+  a44=(a44+a46);
+  a47=(a47*a49);
+  a56=(a56*a49);
+  a47=(a47-a56);
+  a47=(a47*a21);
+  a47=(a47*a30);
+  a37=(a37?a47:0);
+  a44=(a44+a37);
+  a37=(2.*a12);
+  a37=(a37*a09);
+  a37=(a37*a35);
+  a37=(a37*a06);
+  a44=(a44+a37);
+  a37=(2.*a17);
+  a37=(a37*a08);
+  a37=(a37*a09);
+  a37=(a37*a35);
+  a37=(a37*a06);
+  a44=(a44+a37);
+  a37=(a44*a08);
+  a18=(a18+a37);
+  a37=(a58+a60);
+  a36=(a23*a36);
+  a06=(a37-a36);
+  a54=(a22*a54);
+  a06=(a06-a54);
+  a06=(a17*a06);
+  a06=(a06*a09);
+  a18=(a18+a06);
+  a06=(a08*a18);
+  a35=arg[3]? arg[3][0] : 0;
+  a47=(a06*a35);
+  a21=casadi_fabs(a09);
+  a21=(a21/a11);
+  a56=arg[5]? arg[5][5] : 0;
+  a21=(a21+a56);
+  a56=arg[5]? arg[5][14] : 0;
+  a21=(a21*a56);
+  a36=(a17+a36);
+  a36=(a36+a54);
+  a36=(a36-a58);
+  a36=(a36-a60);
+  a60=casadi_sign(a36);
+  a60=(a21*a60);
+  a47=(a47-a60);
+  a60=arg[3]? arg[3][1] : 0;
+  a58=(a44*a60);
+  a47=(a47+a58);
+  a04=(a04*a47);
+  a58=-5.0000000000000000e-01;
+  a58=(a58*a01);
+  a01=(a08-a03);
+  a01=(a58*a01);
+  a01=(a01/a03);
+  a54=(a18*a35);
+  a12=(a12+a27);
+  a12=(a12+a43);
+  a12=(a12-a61);
+  a12=(a12-a63);
+  a43=casadi_sign(a12);
+  a21=(a21*a43);
+  a54=(a54-a21);
+  a01=(a01*a54);
+  a04=(a04+a01);
+  if (res[0]!=0) res[0][0]=a04;
+  a58=(a58/a03);
+  a58=(a58*a47);
+  a47=(a08+a03);
+  a02=(a02*a47);
+  a02=(a02/a03);
+  a02=(a02*a54);
+  a58=(a58+a02);
+  if (res[0]!=0) res[0][1]=a58;
+  a02=arg[6]? arg[6][0] : 0;
+  a06=(a06*a36);
+  a18=(a18*a12);
+  a06=(a06+a18);
+  a18=arg[5]? arg[5][15] : 0;
+  a06=(a06*a18);
+  a54=arg[5]? arg[5][10] : 0;
+  a06=(a06/a54);
+  a06=(a02*a06);
+  a35=(a35-a06);
+  if (res[1]!=0) res[1][0]=a35;
+  a44=(a44*a36);
+  a44=(a44*a18);
+  a18=arg[5]? arg[5][11] : 0;
+  a44=(a44/a18);
+  a44=(a02*a44);
+  a60=(a60-a44);
+  if (res[1]!=0) res[1][1]=a60;
+  a59=(a02*a59);
+  a23=(a23+a59);
+  if (res[2]!=0) res[2][0]=a23;
+  a62=(a02*a62);
+  a22=(a22+a62);
+  if (res[2]!=0) res[2][1]=a22;
+  a14=casadi_fabs(a14);
+  a62=casadi_inf;
+  a14=(a14<a62);
+  a14=(a34&&a14);
+  a05=casadi_fabs(a05);
+  a05=(a05<a62);
+  a14=(a14&&a05);
+  a10=casadi_fabs(a10);
+  a10=(a10<a62);
+  a14=(a14&&a10);
+  a13=casadi_fabs(a13);
+  a13=(a13<a62);
+  a14=(a14&&a13);
+  a16=casadi_fabs(a16);
+  a16=(a16<a62);
+  a14=(a14&&a16);
+  a17=casadi_fabs(a17);
+  a17=(a17<a62);
+  a14=(a14&&a17);
+  a17=casadi_fabs(a02);
+  a17=(a17<a62);
+  a14=(a14&&a17);
+  a26=casadi_fabs(a26);
+  a26=(a26<a62);
+  a14=(a14&&a26);
+  a28=casadi_fabs(a28);
+  a28=(a28<a62);
+  a14=(a14&&a28);
+  a30=casadi_fabs(a30);
+  a30=(a30<a62);
+  a14=(a14&&a30);
+  a39=(a39<a62);
+  a14=(a14&&a39);
+  a24=casadi_fabs(a24);
+  a24=(a24<a62);
+  a14=(a14&&a24);
+  a41=casadi_fabs(a41);
+  a41=(a41<a62);
+  a14=(a14&&a41);
+  a40=casadi_fabs(a40);
+  a40=(a40<a62);
+  a14=(a14&&a40);
+  a40=0.;
+  a02=(a40<a02);
+  a04=casadi_fabs(a04);
+  a04=(a04<a62);
+  a34=(a34&&a04);
+  a58=casadi_fabs(a58);
+  a58=(a58<a62);
+  a34=(a34&&a58);
+  a35=casadi_fabs(a35);
+  a35=(a35<a62);
+  a34=(a34&&a35);
+  a60=casadi_fabs(a60);
+  a60=(a60<a62);
+  a34=(a34&&a60);
+  a23=casadi_fabs(a23);
+  a23=(a23<a62);
+  a34=(a34&&a23);
+  a22=casadi_fabs(a22);
+  a22=(a22<a62);
+  a34=(a34&&a22);
+  a34=(!a34);
+  a34=(a34?a20:0);
+  a34=(a02?a34:0);
+  a02=(!a02);
+  a20=3.;
+  a02=(a02?a20:0);
+  a34=(a34+a02);
+  a34=(a14?a34:0);
+  a14=(!a14);
+  a02=2.;
+  a14=(a14?a02:0);
+  a34=(a34+a14);
+  if (res[3]!=0) res[3][0]=a34;
+  if (res[4]!=0) res[4][0]=a07;
+  if (res[4]!=0) res[4][1]=a08;
+  if (res[4]!=0) res[4][2]=a09;
+  if (res[5]!=0) res[5][0]=a37;
+  a61=(a61+a63);
+  if (res[5]!=0) res[5][1]=a61;
+  if (res[6]!=0) res[6][0]=a36;
+  if (res[6]!=0) res[6][1]=a12;
+  a19=(a19*a11);
+  a45=(a45+a19);
+  a00=(a00*a45);
+  a00=(a00/a11);
+  if (res[7]!=0) res[7][0]=a00;
+  if (res[8]!=0) res[8][0]=a40;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_step_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f23(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_step_ref_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_step_ref_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_step_ref_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_step_ref_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_step_ref_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_step_ref_n_out(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_step_ref_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_step_ref_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "q";
+    case 2: return "v";
+    case 3: return "theta_hat";
+    case 4: return "e_w";
+    case 5: return "p";
+    case 6: return "dt";
+    case 7: return "x_ref";
+    case 8: return "u_ref";
+    case 9: return "du_ref";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_step_ref_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau";
+    case 1: return "theta_hat_next";
+    case 2: return "e_w_next";
+    case 3: return "status";
+    case 4: return "Z";
+    case 5: return "u_d";
+    case 6: return "s";
+    case 7: return "V2";
+    case 8: return "saturated";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_step_ref_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s0;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s1;
+    case 6: return casadi_s4;
+    case 7: return casadi_s0;
+    case 8: return casadi_s3;
+    case 9: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_step_ref_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    case 3: return casadi_s4;
+    case 4: return casadi_s0;
+    case 5: return casadi_s3;
+    case 6: return casadi_s3;
+    case 7: return casadi_s4;
+    case 8: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_step_ref_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_step_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_theta_base:(theta[2],p[22])->(theta_base[2]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -2342,7 +4283,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_theta_base_checkout(void) {
@@ -2414,8 +4355,8 @@ CASADI_SYMBOL_EXPORT int unicycle_theta_base_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* unicycle_u:(q[3],v[2],p[19])->(u[2]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_u:(q[3],v[2],p[22])->(u[2]) */
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[1]? arg[1][1] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -2449,7 +4390,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_u_checkout(void) {
@@ -2523,8 +4464,8 @@ CASADI_SYMBOL_EXPORT int unicycle_u_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* unicycle_v_of_qdot:(q[3],qdot[3],p[19])->(v[2]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* unicycle_v_of_qdot:(q[3],qdot[3],p[22])->(v[2]) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=arg[0]? arg[0][2] : 0;
   a1=cos(a0);
@@ -2541,7 +4482,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot_checkout(void) {
@@ -2608,6 +4549,115 @@ CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot_work(casadi_int *sz_arg, casadi_int*
 }
 
 CASADI_SYMBOL_EXPORT int unicycle_v_of_qdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* unicycle_v_of_u:(q[3],u[2],p[22])->(v[2]) */
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[0]? arg[0][0] : 0;
+  a1=arg[2]? arg[2][16] : 0;
+  a0=(a0-a1);
+  a1=arg[2]? arg[2][18] : 0;
+  a2=cos(a1);
+  a3=(a0*a2);
+  a4=arg[0]? arg[0][1] : 0;
+  a5=arg[2]? arg[2][17] : 0;
+  a4=(a4-a5);
+  a5=sin(a1);
+  a6=(a4*a5);
+  a3=(a3+a6);
+  a6=arg[0]? arg[0][2] : 0;
+  a6=(a6-a1);
+  a1=sin(a6);
+  a3=(a3*a1);
+  a4=(a4*a2);
+  a0=(a0*a5);
+  a4=(a4-a0);
+  a6=cos(a6);
+  a4=(a4*a6);
+  a3=(a3-a4);
+  a4=arg[1]? arg[1][0] : 0;
+  a3=(a3*a4);
+  a6=arg[1]? arg[1][1] : 0;
+  a3=(a3+a6);
+  if (res[0]!=0) res[0][0]=a3;
+  if (res[0]!=0) res[0][1]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_v_of_u(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f27(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_v_of_u_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_v_of_u_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_v_of_u_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void unicycle_v_of_u_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_v_of_u_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int unicycle_v_of_u_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real unicycle_v_of_u_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_v_of_u_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "u";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* unicycle_v_of_u_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "v";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_v_of_u_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s3;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* unicycle_v_of_u_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_v_of_u_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int unicycle_v_of_u_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -114,17 +114,17 @@ static const casadi_int casadi_s1[3] = {9, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1000, 1};
 static const casadi_int casadi_s3[3] = {2, 1000, 1};
 static const casadi_int casadi_s4[3] = {2, 1, 1};
-static const casadi_int casadi_s5[3] = {19, 1, 1};
+static const casadi_int casadi_s5[3] = {22, 1, 1};
 static const casadi_int casadi_s6[3] = {1, 1, 1};
 static const casadi_int casadi_s7[3] = {9, 1000, 1};
 static const casadi_int casadi_s8[3] = {8, 1000, 1};
 static const casadi_int casadi_s9[3] = {8, 1, 1};
 static const casadi_int casadi_s10[3] = {4, 1, 1};
 
-static const casadi_real casadi_zeros[2000] = 
+static const casadi_real casadi_zeros[2200] = 
   {0.};
 
-/* unicycle_sim_step:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8]) */
+/* unicycle_sim_step:(x[9],t,w[2],theta[2],p[22],h)->(x_next[9],y[8]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -934,7 +934,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10]) */
+/* unicycle_sim_step_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[22x10],h[1x10])->(x_next[9x10],y[8x10]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+99, w01, *w02=w+108, *w03=w+110, w05, *w06=w+112, *w07=w+121, *w08=w+129, *w09=w+137, *w10=w+145, *w11=w+153;
   casadi_real *w12=w+161, *w13=w+169, *w14=w+177, *w15=w+185, *w16=w+193;
@@ -970,7 +970,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #10: @3 = input[3][1] */
   casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
   /* #11: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+22 : casadi_zeros;
   /* #12: @5 = input[5][1] */
   w05 = arg[5] ? arg[5][1] : 0;
   /* #13: {@0, @8} = unicycle_sim_step(@6, @1, @2, @3, @4, @5) */
@@ -992,7 +992,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #17: @3 = input[3][2] */
   casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
   /* #18: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+44 : casadi_zeros;
   /* #19: @5 = input[5][2] */
   w05 = arg[5] ? arg[5][2] : 0;
   /* #20: {@6, @9} = unicycle_sim_step(@0, @1, @2, @3, @4, @5) */
@@ -1014,7 +1014,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @3 = input[3][3] */
   casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
   /* #25: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+66 : casadi_zeros;
   /* #26: @5 = input[5][3] */
   w05 = arg[5] ? arg[5][3] : 0;
   /* #27: {@0, @10} = unicycle_sim_step(@6, @1, @2, @3, @4, @5) */
@@ -1036,7 +1036,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @3 = input[3][4] */
   casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
   /* #32: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+88 : casadi_zeros;
   /* #33: @5 = input[5][4] */
   w05 = arg[5] ? arg[5][4] : 0;
   /* #34: {@6, @11} = unicycle_sim_step(@0, @1, @2, @3, @4, @5) */
@@ -1058,7 +1058,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #38: @3 = input[3][5] */
   casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
   /* #39: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+110 : casadi_zeros;
   /* #40: @5 = input[5][5] */
   w05 = arg[5] ? arg[5][5] : 0;
   /* #41: {@0, @12} = unicycle_sim_step(@6, @1, @2, @3, @4, @5) */
@@ -1080,7 +1080,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #45: @3 = input[3][6] */
   casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
   /* #46: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+132 : casadi_zeros;
   /* #47: @5 = input[5][6] */
   w05 = arg[5] ? arg[5][6] : 0;
   /* #48: {@6, @13} = unicycle_sim_step(@0, @1, @2, @3, @4, @5) */
@@ -1102,7 +1102,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #52: @3 = input[3][7] */
   casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
   /* #53: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+154 : casadi_zeros;
   /* #54: @5 = input[5][7] */
   w05 = arg[5] ? arg[5][7] : 0;
   /* #55: {@0, @14} = unicycle_sim_step(@6, @1, @2, @3, @4, @5) */
@@ -1124,7 +1124,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][8] */
   casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
   /* #60: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+176 : casadi_zeros;
   /* #61: @5 = input[5][8] */
   w05 = arg[5] ? arg[5][8] : 0;
   /* #62: {@6, @15} = unicycle_sim_step(@0, @1, @2, @3, @4, @5) */
@@ -1146,7 +1146,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #66: @3 = input[3][9] */
   casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
   /* #67: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+198 : casadi_zeros;
   /* #68: @5 = input[5][9] */
   w05 = arg[5] ? arg[5][9] : 0;
   /* #69: {@0, @16} = unicycle_sim_step(@6, @1, @2, @3, @4, @5) */
@@ -1184,10 +1184,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100]) */
+/* unicycle_sim_step_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[22x100],h[1x100])->(x_next[9x100],y[8x100]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+222, *w06=w+231, *w07=w+321, *w08=w+401, *w09=w+481, *w10=w+561, *w11=w+641, *w12=w+721, *w13=w+801, *w14=w+881, *w15=w+961;
-  casadi_real *w16=w+1041;
+  casadi_real **res1=res+2, *w00=w+225, *w06=w+234, *w07=w+324, *w08=w+404, *w09=w+484, *w10=w+564, *w11=w+644, *w12=w+724, *w13=w+804, *w14=w+884, *w15=w+964;
+  casadi_real *w16=w+1044;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -1222,7 +1222,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+220 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
   /* #14: {@6, @8} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1246,7 +1246,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+440 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
   /* #22: {@6, @9} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1270,7 +1270,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+660 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
   /* #30: {@6, @10} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1294,7 +1294,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+880 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
   /* #38: {@6, @11} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1318,7 +1318,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1100 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
   /* #46: {@6, @12} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1342,7 +1342,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1320 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
   /* #54: {@6, @13} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1366,7 +1366,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1540 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
   /* #62: {@6, @14} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1390,7 +1390,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1760 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
   /* #70: {@6, @15} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1414,7 +1414,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1980 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
   /* #78: {@6, @16} = unicycle_sim_step_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1452,10 +1452,10 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000]) */
+/* unicycle_sim_step_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[22x1000],h[1x1000])->(x_next[9x1000],y[8x1000]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+1371, *w06=w+1380, *w07=w+2280, *w08=w+3080, *w09=w+3880, *w10=w+4680, *w11=w+5480, *w12=w+6280, *w13=w+7080, *w14=w+7880, *w15=w+8680;
-  casadi_real *w16=w+9480;
+  casadi_real **res1=res+2, *w00=w+1404, *w06=w+1413, *w07=w+2313, *w08=w+3113, *w09=w+3913, *w10=w+4713, *w11=w+5513, *w12=w+6313, *w13=w+7113, *w14=w+7913, *w15=w+8713;
+  casadi_real *w16=w+9513;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -1490,7 +1490,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+2200 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
   /* #14: {@6, @8} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1514,7 +1514,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+4400 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
   /* #22: {@6, @9} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1538,7 +1538,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+6600 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
   /* #30: {@6, @10} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1562,7 +1562,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+8800 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
   /* #38: {@6, @11} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1586,7 +1586,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+11000 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
   /* #46: {@6, @12} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1610,7 +1610,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+13200 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
   /* #54: {@6, @13} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1634,7 +1634,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+15400 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
   /* #62: {@6, @14} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1658,7 +1658,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+17600 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
   /* #70: {@6, @15} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1682,7 +1682,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+19800 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
   /* #78: {@6, @16} = unicycle_sim_step_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -1720,10 +1720,10 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_chunk:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000]) */
+/* unicycle_sim_chunk:(x[9],t[1x1000],w[2x1000],theta[2],p[22],h)->(x_next[9x1000],y[8x1000]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *rr, *w03=w+12780, *w04=w+12782, *w06=w+14782, w07, *w08=w+33782, *w09=w+34782, *w10=w+43782;
+  casadi_real **res1=res+2, *rr, *w03=w+13113, *w04=w+13115, *w06=w+15115, w07, *w08=w+37115, *w09=w+38115, *w10=w+47115;
   const casadi_int *cii;
   const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
   /* #0: @0 = input[0][0] */
@@ -1742,7 +1742,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[4] ? arg[4] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 19, w06+ i*19);
+    casadi_copy(wr05, 22, w06+ i*22);
   }
   /* #7: @7 = input[5][0] */
   w07 = arg[5] ? arg[5][0] : 0;
@@ -1836,7 +1836,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_work(casadi_int *sz_arg, casadi_int*
   if (sz_arg) *sz_arg = 30;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 51782;
+  if (sz_w) *sz_w = 55115;
   return 0;
 }
 
@@ -1844,11 +1844,11 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_work_bytes(casadi_int *sz_arg, casad
   if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 51782*sizeof(casadi_real);
+  if (sz_w) *sz_w = 55115*sizeof(casadi_real);
   return 0;
 }
 
-/* unicycle_sim_step_sampled:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8]) */
+/* unicycle_sim_step_sampled:(x[9],t,w[2],theta[2],p[22],h)->(x_next[9],y[8]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2240,7 +2240,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_sampled_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10]) */
+/* unicycle_sim_step_sampled_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[22x10],h[1x10])->(x_next[9x10],y[8x10]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+59, w01, *w02=w+68, *w03=w+70, w05, *w06=w+72, *w07=w+81, *w08=w+89, *w09=w+97, *w10=w+105, *w11=w+113;
   casadi_real *w12=w+121, *w13=w+129, *w14=w+137, *w15=w+145, *w16=w+153;
@@ -2276,7 +2276,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #10: @3 = input[3][1] */
   casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
   /* #11: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+22 : casadi_zeros;
   /* #12: @5 = input[5][1] */
   w05 = arg[5] ? arg[5][1] : 0;
   /* #13: {@0, @8} = unicycle_sim_step_sampled(@6, @1, @2, @3, @4, @5) */
@@ -2298,7 +2298,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #17: @3 = input[3][2] */
   casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
   /* #18: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+44 : casadi_zeros;
   /* #19: @5 = input[5][2] */
   w05 = arg[5] ? arg[5][2] : 0;
   /* #20: {@6, @9} = unicycle_sim_step_sampled(@0, @1, @2, @3, @4, @5) */
@@ -2320,7 +2320,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @3 = input[3][3] */
   casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
   /* #25: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+66 : casadi_zeros;
   /* #26: @5 = input[5][3] */
   w05 = arg[5] ? arg[5][3] : 0;
   /* #27: {@0, @10} = unicycle_sim_step_sampled(@6, @1, @2, @3, @4, @5) */
@@ -2342,7 +2342,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @3 = input[3][4] */
   casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
   /* #32: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+88 : casadi_zeros;
   /* #33: @5 = input[5][4] */
   w05 = arg[5] ? arg[5][4] : 0;
   /* #34: {@6, @11} = unicycle_sim_step_sampled(@0, @1, @2, @3, @4, @5) */
@@ -2364,7 +2364,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #38: @3 = input[3][5] */
   casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
   /* #39: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+110 : casadi_zeros;
   /* #40: @5 = input[5][5] */
   w05 = arg[5] ? arg[5][5] : 0;
   /* #41: {@0, @12} = unicycle_sim_step_sampled(@6, @1, @2, @3, @4, @5) */
@@ -2386,7 +2386,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #45: @3 = input[3][6] */
   casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
   /* #46: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+132 : casadi_zeros;
   /* #47: @5 = input[5][6] */
   w05 = arg[5] ? arg[5][6] : 0;
   /* #48: {@6, @13} = unicycle_sim_step_sampled(@0, @1, @2, @3, @4, @5) */
@@ -2408,7 +2408,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #52: @3 = input[3][7] */
   casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
   /* #53: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+154 : casadi_zeros;
   /* #54: @5 = input[5][7] */
   w05 = arg[5] ? arg[5][7] : 0;
   /* #55: {@0, @14} = unicycle_sim_step_sampled(@6, @1, @2, @3, @4, @5) */
@@ -2430,7 +2430,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][8] */
   casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
   /* #60: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+176 : casadi_zeros;
   /* #61: @5 = input[5][8] */
   w05 = arg[5] ? arg[5][8] : 0;
   /* #62: {@6, @15} = unicycle_sim_step_sampled(@0, @1, @2, @3, @4, @5) */
@@ -2452,7 +2452,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #66: @3 = input[3][9] */
   casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
   /* #67: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+198 : casadi_zeros;
   /* #68: @5 = input[5][9] */
   w05 = arg[5] ? arg[5][9] : 0;
   /* #69: {@0, @16} = unicycle_sim_step_sampled(@6, @1, @2, @3, @4, @5) */
@@ -2490,10 +2490,10 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_sampled_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100]) */
+/* unicycle_sim_step_sampled_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[22x100],h[1x100])->(x_next[9x100],y[8x100]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+182, *w06=w+191, *w07=w+281, *w08=w+361, *w09=w+441, *w10=w+521, *w11=w+601, *w12=w+681, *w13=w+761, *w14=w+841, *w15=w+921;
-  casadi_real *w16=w+1001;
+  casadi_real **res1=res+2, *w00=w+185, *w06=w+194, *w07=w+284, *w08=w+364, *w09=w+444, *w10=w+524, *w11=w+604, *w12=w+684, *w13=w+764, *w14=w+844, *w15=w+924;
+  casadi_real *w16=w+1004;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2528,7 +2528,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+220 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
   /* #14: {@6, @8} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2552,7 +2552,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+440 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
   /* #22: {@6, @9} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2576,7 +2576,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+660 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
   /* #30: {@6, @10} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2600,7 +2600,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+880 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
   /* #38: {@6, @11} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2624,7 +2624,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1100 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
   /* #46: {@6, @12} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2648,7 +2648,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1320 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
   /* #54: {@6, @13} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2672,7 +2672,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1540 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
   /* #62: {@6, @14} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2696,7 +2696,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1760 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
   /* #70: {@6, @15} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2720,7 +2720,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1980 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
   /* #78: {@6, @16} = unicycle_sim_step_sampled_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2758,10 +2758,10 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_step_sampled_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000]) */
+/* unicycle_sim_step_sampled_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[22x1000],h[1x1000])->(x_next[9x1000],y[8x1000]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+1331, *w06=w+1340, *w07=w+2240, *w08=w+3040, *w09=w+3840, *w10=w+4640, *w11=w+5440, *w12=w+6240, *w13=w+7040, *w14=w+7840, *w15=w+8640;
-  casadi_real *w16=w+9440;
+  casadi_real **res1=res+2, *w00=w+1364, *w06=w+1373, *w07=w+2273, *w08=w+3073, *w09=w+3873, *w10=w+4673, *w11=w+5473, *w12=w+6273, *w13=w+7073, *w14=w+7873, *w15=w+8673;
+  casadi_real *w16=w+9473;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2796,7 +2796,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+2200 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
   /* #14: {@6, @8} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2820,7 +2820,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+4400 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
   /* #22: {@6, @9} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2844,7 +2844,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+6600 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
   /* #30: {@6, @10} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2868,7 +2868,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+8800 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
   /* #38: {@6, @11} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2892,7 +2892,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+11000 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
   /* #46: {@6, @12} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2916,7 +2916,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+13200 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
   /* #54: {@6, @13} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2940,7 +2940,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+15400 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
   /* #62: {@6, @14} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2964,7 +2964,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+17600 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
   /* #70: {@6, @15} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -2988,7 +2988,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+19800 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
   /* #78: {@6, @16} = unicycle_sim_step_sampled_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -3026,10 +3026,10 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* unicycle_sim_chunk_sampled:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000]) */
+/* unicycle_sim_chunk_sampled:(x[9],t[1x1000],w[2x1000],theta[2],p[22],h)->(x_next[9x1000],y[8x1000]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+2, *rr, *w03=w+12740, *w04=w+12742, *w06=w+14742, w07, *w08=w+33742, *w09=w+34742, *w10=w+43742;
+  casadi_real **res1=res+2, *rr, *w03=w+13073, *w04=w+13075, *w06=w+15075, w07, *w08=w+37075, *w09=w+38075, *w10=w+47075;
   const casadi_int *cii;
   const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
   /* #0: @0 = input[0][0] */
@@ -3048,7 +3048,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[4] ? arg[4] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 19, w06+ i*19);
+    casadi_copy(wr05, 22, w06+ i*22);
   }
   /* #7: @7 = input[5][0] */
   w07 = arg[5] ? arg[5][0] : 0;
@@ -3142,7 +3142,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_work(casadi_int *sz_arg, cas
   if (sz_arg) *sz_arg = 30;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 51742;
+  if (sz_w) *sz_w = 55075;
   return 0;
 }
 
@@ -3150,11 +3150,11 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_work_bytes(casadi_int *sz_ar
   if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 51742*sizeof(casadi_real);
+  if (sz_w) *sz_w = 55075*sizeof(casadi_real);
   return 0;
 }
 
-/* unicycle_sim_step_sampled_z:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8],xq[9]) */
+/* unicycle_sim_step_sampled_z:(x[9],t,w[2],theta[2],p[22],h)->(x_next[9],y[8],xq[9]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3587,7 +3587,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_sampled_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
+/* unicycle_sim_step_sampled_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[22x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+54, w01, *w02=w+63, *w03=w+65, w05, *w06=w+67, *w07=w+76, *w08=w+84, *w09=w+93, *w10=w+101, *w11=w+110;
   casadi_real *w12=w+118, *w13=w+127, *w14=w+135, *w15=w+144, *w16=w+152, *w17=w+161, *w18=w+169, *w19=w+178, *w20=w+186, *w21=w+195, *w22=w+203, *w23=w+212;
@@ -3625,7 +3625,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
   /* #11: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+22 : casadi_zeros;
   /* #12: @5 = input[5][1] */
   w05 = arg[5] ? arg[5][1] : 0;
   /* #13: {@0, @9, @10} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
@@ -3648,7 +3648,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
   /* #18: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+44 : casadi_zeros;
   /* #19: @5 = input[5][2] */
   w05 = arg[5] ? arg[5][2] : 0;
   /* #20: {@6, @11, @12} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
@@ -3671,7 +3671,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
   /* #25: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+66 : casadi_zeros;
   /* #26: @5 = input[5][3] */
   w05 = arg[5] ? arg[5][3] : 0;
   /* #27: {@0, @13, @14} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
@@ -3694,7 +3694,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
   /* #32: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+88 : casadi_zeros;
   /* #33: @5 = input[5][4] */
   w05 = arg[5] ? arg[5][4] : 0;
   /* #34: {@6, @15, @16} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
@@ -3717,7 +3717,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
   /* #39: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+110 : casadi_zeros;
   /* #40: @5 = input[5][5] */
   w05 = arg[5] ? arg[5][5] : 0;
   /* #41: {@0, @17, @18} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
@@ -3740,7 +3740,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
   /* #46: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+132 : casadi_zeros;
   /* #47: @5 = input[5][6] */
   w05 = arg[5] ? arg[5][6] : 0;
   /* #48: {@6, @19, @20} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
@@ -3763,7 +3763,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
   /* #53: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+154 : casadi_zeros;
   /* #54: @5 = input[5][7] */
   w05 = arg[5] ? arg[5][7] : 0;
   /* #55: {@0, @21, @22} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
@@ -3786,7 +3786,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
   /* #60: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+176 : casadi_zeros;
   /* #61: @5 = input[5][8] */
   w05 = arg[5] ? arg[5][8] : 0;
   /* #62: {@6, @23, @24} = unicycle_sim_step_sampled_z(@0, @1, @2, @3, @4, @5) */
@@ -3809,7 +3809,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
   /* #67: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+198 : casadi_zeros;
   /* #68: @5 = input[5][9] */
   w05 = arg[5] ? arg[5][9] : 0;
   /* #69: {@0, @25, @26} = unicycle_sim_step_sampled_z(@6, @1, @2, @3, @4, @5) */
@@ -3868,10 +3868,10 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_sampled_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
+/* unicycle_sim_step_sampled_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[22x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w00=w+267, *w06=w+276, *w07=w+366, *w08=w+446, *w09=w+536, *w10=w+616, *w11=w+706, *w12=w+786, *w13=w+876, *w14=w+956, *w15=w+1046;
-  casadi_real *w16=w+1126, *w17=w+1216, *w18=w+1296, *w19=w+1386, *w20=w+1466, *w21=w+1556, *w22=w+1636, *w23=w+1726, *w24=w+1806, *w25=w+1896, *w26=w+1976;
+  casadi_real **res1=res+3, *w00=w+270, *w06=w+279, *w07=w+369, *w08=w+449, *w09=w+539, *w10=w+619, *w11=w+709, *w12=w+789, *w13=w+879, *w14=w+959, *w15=w+1049;
+  casadi_real *w16=w+1129, *w17=w+1219, *w18=w+1299, *w19=w+1389, *w20=w+1469, *w21=w+1559, *w22=w+1639, *w23=w+1729, *w24=w+1809, *w25=w+1899, *w26=w+1979;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -3907,7 +3907,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+220 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
   /* #14: {@6, @9, @10} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -3932,7 +3932,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+440 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
   /* #22: {@6, @11, @12} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -3957,7 +3957,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+660 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
   /* #30: {@6, @13, @14} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -3982,7 +3982,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+880 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
   /* #38: {@6, @15, @16} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4007,7 +4007,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1100 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
   /* #46: {@6, @17, @18} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4032,7 +4032,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1320 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
   /* #54: {@6, @19, @20} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4057,7 +4057,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1540 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
   /* #62: {@6, @21, @22} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4082,7 +4082,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1760 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
   /* #70: {@6, @23, @24} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4107,7 +4107,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1980 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
   /* #78: {@6, @25, @26} = unicycle_sim_step_sampled_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4166,10 +4166,10 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_sampled_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+/* unicycle_sim_step_sampled_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[22x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w00=w+2316, *w06=w+2325, *w07=w+3225, *w08=w+4025, *w09=w+4925, *w10=w+5725, *w11=w+6625, *w12=w+7425, *w13=w+8325, *w14=w+9125, *w15=w+10025;
-  casadi_real *w16=w+10825, *w17=w+11725, *w18=w+12525, *w19=w+13425, *w20=w+14225, *w21=w+15125, *w22=w+15925, *w23=w+16825, *w24=w+17625, *w25=w+18525, *w26=w+19325;
+  casadi_real **res1=res+3, *w00=w+2349, *w06=w+2358, *w07=w+3258, *w08=w+4058, *w09=w+4958, *w10=w+5758, *w11=w+6658, *w12=w+7458, *w13=w+8358, *w14=w+9158, *w15=w+10058;
+  casadi_real *w16=w+10858, *w17=w+11758, *w18=w+12558, *w19=w+13458, *w20=w+14258, *w21=w+15158, *w22=w+15958, *w23=w+16858, *w24=w+17658, *w25=w+18558, *w26=w+19358;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -4205,7 +4205,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+2200 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
   /* #14: {@6, @9, @10} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4230,7 +4230,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+4400 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
   /* #22: {@6, @11, @12} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4255,7 +4255,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+6600 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
   /* #30: {@6, @13, @14} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4280,7 +4280,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+8800 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
   /* #38: {@6, @15, @16} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4305,7 +4305,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+11000 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
   /* #46: {@6, @17, @18} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4330,7 +4330,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+13200 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
   /* #54: {@6, @19, @20} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4355,7 +4355,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+15400 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
   /* #62: {@6, @21, @22} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4380,7 +4380,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+17600 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
   /* #70: {@6, @23, @24} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4405,7 +4405,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+19800 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
   /* #78: {@6, @25, @26} = unicycle_sim_step_sampled_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -4464,10 +4464,10 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_chunk_sampled_z:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+/* unicycle_sim_chunk_sampled_z:(x[9],t[1x1000],w[2x1000],theta[2],p[22],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w03=w+22725, *w04=w+22727, *w06=w+24727, w07, *w08=w+43727, *w09=w+44727, *w10=w+53727, *w11=w+61727;
+  casadi_real **res1=res+3, *rr, *w03=w+23058, *w04=w+23060, *w06=w+25060, w07, *w08=w+47060, *w09=w+48060, *w10=w+57060, *w11=w+65060;
   const casadi_int *cii;
   const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
   /* #0: @0 = input[0][0] */
@@ -4486,7 +4486,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr05 = arg[4] ? arg[4] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 19, w06+ i*19);
+    casadi_copy(wr05, 22, w06+ i*22);
   }
   /* #7: @7 = input[5][0] */
   w07 = arg[5] ? arg[5][0] : 0;
@@ -4585,7 +4585,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z_work(casadi_int *sz_arg, c
   if (sz_arg) *sz_arg = 30;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 70727;
+  if (sz_w) *sz_w = 74060;
   return 0;
 }
 
@@ -4593,11 +4593,11 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_sampled_z_work_bytes(casadi_int *sz_
   if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 70727*sizeof(casadi_real);
+  if (sz_w) *sz_w = 74060*sizeof(casadi_real);
   return 0;
 }
 
-/* unicycle_sim_step_z:(x[9],t,w[2],theta[2],p[19],h)->(x_next[9],y[8],xq[9]) */
+/* unicycle_sim_step_z:(x[9],t,w[2],theta[2],p[22],h)->(x_next[9],y[8],xq[9]) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5411,7 +5411,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[19x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
+/* unicycle_sim_step_z_acc10:(x[9],t[1x10],w[2x10],theta[2x10],p[22x10],h[1x10])->(x_next[9x10],y[8x10],xq[9x10]) */
 static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+90, w01, *w02=w+99, *w03=w+101, w05, *w06=w+103, *w07=w+112, *w08=w+120, *w09=w+129, *w10=w+137, *w11=w+146;
   casadi_real *w12=w+154, *w13=w+163, *w14=w+171, *w15=w+180, *w16=w+188, *w17=w+197, *w18=w+205, *w19=w+214, *w20=w+222, *w21=w+231, *w22=w+239, *w23=w+248;
@@ -5449,7 +5449,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
   /* #11: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+19 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+22 : casadi_zeros;
   /* #12: @5 = input[5][1] */
   w05 = arg[5] ? arg[5][1] : 0;
   /* #13: {@0, @9, @10} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
@@ -5472,7 +5472,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
   /* #18: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+38 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+44 : casadi_zeros;
   /* #19: @5 = input[5][2] */
   w05 = arg[5] ? arg[5][2] : 0;
   /* #20: {@6, @11, @12} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
@@ -5495,7 +5495,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
   /* #25: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+57 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+66 : casadi_zeros;
   /* #26: @5 = input[5][3] */
   w05 = arg[5] ? arg[5][3] : 0;
   /* #27: {@0, @13, @14} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
@@ -5518,7 +5518,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
   /* #32: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+76 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+88 : casadi_zeros;
   /* #33: @5 = input[5][4] */
   w05 = arg[5] ? arg[5][4] : 0;
   /* #34: {@6, @15, @16} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
@@ -5541,7 +5541,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
   /* #39: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+95 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+110 : casadi_zeros;
   /* #40: @5 = input[5][5] */
   w05 = arg[5] ? arg[5][5] : 0;
   /* #41: {@0, @17, @18} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
@@ -5564,7 +5564,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
   /* #46: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+114 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+132 : casadi_zeros;
   /* #47: @5 = input[5][6] */
   w05 = arg[5] ? arg[5][6] : 0;
   /* #48: {@6, @19, @20} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
@@ -5587,7 +5587,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
   /* #53: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+133 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+154 : casadi_zeros;
   /* #54: @5 = input[5][7] */
   w05 = arg[5] ? arg[5][7] : 0;
   /* #55: {@0, @21, @22} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
@@ -5610,7 +5610,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
   /* #60: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+152 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+176 : casadi_zeros;
   /* #61: @5 = input[5][8] */
   w05 = arg[5] ? arg[5][8] : 0;
   /* #62: {@6, @23, @24} = unicycle_sim_step_z(@0, @1, @2, @3, @4, @5) */
@@ -5633,7 +5633,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
   /* #67: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+171 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+198 : casadi_zeros;
   /* #68: @5 = input[5][9] */
   w05 = arg[5] ? arg[5][9] : 0;
   /* #69: {@0, @25, @26} = unicycle_sim_step_z(@6, @1, @2, @3, @4, @5) */
@@ -5692,10 +5692,10 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[19x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
+/* unicycle_sim_step_z_acc10_acc10:(x[9],t[1x100],w[2x100],theta[2x100],p[22x100],h[1x100])->(x_next[9x100],y[8x100],xq[9x100]) */
 static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w00=w+303, *w06=w+312, *w07=w+402, *w08=w+482, *w09=w+572, *w10=w+652, *w11=w+742, *w12=w+822, *w13=w+912, *w14=w+992, *w15=w+1082;
-  casadi_real *w16=w+1162, *w17=w+1252, *w18=w+1332, *w19=w+1422, *w20=w+1502, *w21=w+1592, *w22=w+1672, *w23=w+1762, *w24=w+1842, *w25=w+1932, *w26=w+2012;
+  casadi_real **res1=res+3, *w00=w+306, *w06=w+315, *w07=w+405, *w08=w+485, *w09=w+575, *w10=w+655, *w11=w+745, *w12=w+825, *w13=w+915, *w14=w+995, *w15=w+1085;
+  casadi_real *w16=w+1165, *w17=w+1255, *w18=w+1335, *w19=w+1425, *w20=w+1505, *w21=w+1595, *w22=w+1675, *w23=w+1765, *w24=w+1845, *w25=w+1935, *w26=w+2015;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5731,7 +5731,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+190 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+220 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
   /* #14: {@6, @9, @10} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5756,7 +5756,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+380 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+440 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
   /* #22: {@6, @11, @12} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5781,7 +5781,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+570 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+660 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
   /* #30: {@6, @13, @14} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5806,7 +5806,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+760 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+880 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
   /* #38: {@6, @15, @16} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5831,7 +5831,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+950 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1100 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
   /* #46: {@6, @17, @18} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5856,7 +5856,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1140 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1320 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
   /* #54: {@6, @19, @20} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5881,7 +5881,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1330 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1540 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
   /* #62: {@6, @21, @22} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5906,7 +5906,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1520 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1760 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
   /* #70: {@6, @23, @24} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5931,7 +5931,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1710 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+1980 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
   /* #78: {@6, @25, @26} = unicycle_sim_step_z_acc10(@0, @1, @2, @3, @4, @5) */
@@ -5990,10 +5990,10 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_step_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[19x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+/* unicycle_sim_step_z_acc10_acc10_acc10:(x[9],t[1x1000],w[2x1000],theta[2x1000],p[22x1000],h[1x1000])->(x_next[9x1000],y[8x1000],xq[9x1000]) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w00=w+2352, *w06=w+2361, *w07=w+3261, *w08=w+4061, *w09=w+4961, *w10=w+5761, *w11=w+6661, *w12=w+7461, *w13=w+8361, *w14=w+9161, *w15=w+10061;
-  casadi_real *w16=w+10861, *w17=w+11761, *w18=w+12561, *w19=w+13461, *w20=w+14261, *w21=w+15161, *w22=w+15961, *w23=w+16861, *w24=w+17661, *w25=w+18561, *w26=w+19361;
+  casadi_real **res1=res+3, *w00=w+2385, *w06=w+2394, *w07=w+3294, *w08=w+4094, *w09=w+4994, *w10=w+5794, *w11=w+6694, *w12=w+7494, *w13=w+8394, *w14=w+9194, *w15=w+10094;
+  casadi_real *w16=w+10894, *w17=w+11794, *w18=w+12594, *w19=w+13494, *w20=w+14294, *w21=w+15194, *w22=w+15994, *w23=w+16894, *w24=w+17694, *w25=w+18594, *w26=w+19394;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -6029,7 +6029,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #11: @3 = input[3][1] */
   wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
   /* #12: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+1900 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+2200 : casadi_zeros;
   /* #13: @5 = input[5][1] */
   wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
   /* #14: {@6, @9, @10} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6054,7 +6054,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #19: @3 = input[3][2] */
   wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
   /* #20: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+3800 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+4400 : casadi_zeros;
   /* #21: @5 = input[5][2] */
   wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
   /* #22: {@6, @11, @12} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6079,7 +6079,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][3] */
   wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #28: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+5700 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+6600 : casadi_zeros;
   /* #29: @5 = input[5][3] */
   wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
   /* #30: {@6, @13, @14} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6104,7 +6104,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #35: @3 = input[3][4] */
   wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
   /* #36: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+7600 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+8800 : casadi_zeros;
   /* #37: @5 = input[5][4] */
   wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
   /* #38: {@6, @15, @16} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6129,7 +6129,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #43: @3 = input[3][5] */
   wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
   /* #44: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+9500 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+11000 : casadi_zeros;
   /* #45: @5 = input[5][5] */
   wr05 = arg[5] ? arg[5]+500 : casadi_zeros;
   /* #46: {@6, @17, @18} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6154,7 +6154,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][6] */
   wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #52: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+11400 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+13200 : casadi_zeros;
   /* #53: @5 = input[5][6] */
   wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
   /* #54: {@6, @19, @20} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6179,7 +6179,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][7] */
   wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
   /* #60: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+13300 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+15400 : casadi_zeros;
   /* #61: @5 = input[5][7] */
   wr05 = arg[5] ? arg[5]+700 : casadi_zeros;
   /* #62: {@6, @21, @22} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6204,7 +6204,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #67: @3 = input[3][8] */
   wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
   /* #68: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+15200 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+17600 : casadi_zeros;
   /* #69: @5 = input[5][8] */
   wr05 = arg[5] ? arg[5]+800 : casadi_zeros;
   /* #70: {@6, @23, @24} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6229,7 +6229,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #75: @3 = input[3][9] */
   wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #76: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+17100 : casadi_zeros;
+  wr04 = arg[4] ? arg[4]+19800 : casadi_zeros;
   /* #77: @5 = input[5][9] */
   wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
   /* #78: {@6, @25, @26} = unicycle_sim_step_z_acc10_acc10(@0, @1, @2, @3, @4, @5) */
@@ -6288,10 +6288,10 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* unicycle_sim_chunk_z:(x[9],t[1x1000],w[2x1000],theta[2],p[19],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
+/* unicycle_sim_chunk_z:(x[9],t[1x1000],w[2x1000],theta[2],p[22],h)->(x_next[9x1000],y[8x1000],xq[9x1000]) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w03=w+22761, *w04=w+22763, *w06=w+24763, w07, *w08=w+43763, *w09=w+44763, *w10=w+53763, *w11=w+61763;
+  casadi_real **res1=res+3, *rr, *w03=w+23094, *w04=w+23096, *w06=w+25096, w07, *w08=w+47096, *w09=w+48096, *w10=w+57096, *w11=w+65096;
   const casadi_int *cii;
   const casadi_real **arg1=arg+6, *cs, *wr00, *wr01, *wr02, *wr05;
   /* #0: @0 = input[0][0] */
@@ -6310,7 +6310,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr05 = arg[4] ? arg[4] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 19, w06+ i*19);
+    casadi_copy(wr05, 22, w06+ i*22);
   }
   /* #7: @7 = input[5][0] */
   w07 = arg[5] ? arg[5][0] : 0;
@@ -6409,7 +6409,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z_work(casadi_int *sz_arg, casadi_in
   if (sz_arg) *sz_arg = 30;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 70763;
+  if (sz_w) *sz_w = 74096;
   return 0;
 }
 
@@ -6417,7 +6417,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_chunk_z_work_bytes(casadi_int *sz_arg, cas
   if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 70763*sizeof(casadi_real);
+  if (sz_w) *sz_w = 74096*sizeof(casadi_real);
   return 0;
 }
 
@@ -6504,7 +6504,7 @@ CASADI_SYMBOL_EXPORT int unicycle_sim_step_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* unicycle_sim_step_batch_z:(x[9],t,w[2],theta[2],p[19],h,trig[4])->(x_next[9],y[8]) */
+/* unicycle_sim_step_batch_z:(x[9],t,w[2],theta[2],p[22],h,trig[4])->(x_next[9],y[8]) */
 static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;

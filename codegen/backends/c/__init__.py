@@ -1,5 +1,7 @@
 """The C backend: a standalone controller (``NAME_controller.c/.h``, ``main.c``), plain
-C99 with libm only, from the catalogue's fused ``step``.
+C99 with libm only, from the catalogue's fused ``step``; for a spec with planar symmetry
+also ``NAME_controller_step_ref``, the tracking step ``step_ref`` with the reference
+X_ref, u_ref, du_ref as arguments (issue 26; there is no planner in C).
 
 The struct fields, the ``arg[i]``/``res[i]`` bindings of the step and the start values of
 ``init`` are generated from the catalogue (``metadata["functions"]["step"]`` and
@@ -8,14 +10,12 @@ The struct fields, the ``arg[i]``/``res[i]`` bindings of the step and the start 
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 import re
-from pathlib import Path
-from types import ModuleType
 
 import casadi as ca
 
+from codegen import __version__, rules
+from codegen.backends.c.libm import use_math_macros
 from codegen.backends.common import PackageInput, casadi_c, environment, header
 from codegen.errors import GenerationError
 
@@ -27,6 +27,11 @@ _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 #: each means)
 C_RULE_KINDS = ("finite", "positive", "nonnegative", "nonzero", "greater", "posdef",
                 "hurwitz", "distinct")
+
+
+#: the reference inputs of ``NAME_controller_step_ref``, in its order (the interface of
+#: issue 26: X_r, w_r, ẇ_r of the tracking law, :mod:`codegen.laws.tracking`)
+REFERENCE_PORTS = ("x_ref", "u_ref", "du_ref")
 
 
 def controller_states(meta: dict) -> list[dict]:
@@ -64,23 +69,42 @@ def monitored_ports(meta: dict) -> list[tuple[str, int]]:
     return [(p["name"], p["rows"] * p["cols"]) for p in outs[at:]]
 
 
-def step_bindings(meta: dict) -> tuple[list[str], list[str]]:
+def step_bindings(meta: dict, function: str = "step") -> tuple[list[str], list[str]]:
     """The C expression bound to each input (``arg[i]``) and output (``res[i]``) of the
-    step, by the names of its catalogue entry."""
+    step (``function``: ``"step"`` or ``"step_ref"``, whose reference ports are the C
+    parameters of their names), by the names of its catalogue entry."""
     states = meta["state_layout"]["controller"]
     ins = {"t": "&t", "q": "q", "v": "v", "p": "c->p", "dt": "&dt",
-           **{s: f"c->{s}" for s in states}}
+           **{s: f"c->{s}" for s in states},
+           **{nm: nm for nm, _ in reference_ports(meta)}}
     # τ goes to a local buffer: the caller's is written only by an accepted step
     outs = {"tau": "tau_next", "status": "&status",
             **{f"{s}_next": f"{s}_next" for s in states},
             **{k: f"mon_{k}" if size > 1 else f"&mon_{k}" for k, size in monitored_ports(meta)}}
-    step = meta["functions"]["step"]
+    step = meta["functions"][function]
     try:
         return ([ins[p["name"]] for p in step["inputs"]],
                 [outs[p["name"]] for p in step["outputs"]])
     except KeyError as exc:
         raise GenerationError("C backend", f"the step has a port {exc.args[0]!r} the C "
                               "controller does not know") from None
+
+
+def reference_ports(meta: dict) -> list[tuple[str, int]]:
+    """(name, size) of the reference inputs of ``step_ref`` (X_r, w_r, ẇ_r of the tracking
+    law: ``x_ref``, ``u_ref``, ``du_ref``), its ports after the step's; empty for a package
+    without ``step_ref`` (no planar symmetry)."""
+    fns = meta["functions"]
+    if "step_ref" not in fns:
+        return []
+    at = len(fns["step"]["inputs"])
+    out = []
+    for p in fns["step_ref"]["inputs"][at:]:
+        if not _IDENTIFIER.match(p["name"]):
+            raise GenerationError("C backend", f"reference port {p['name']!r} is no C "
+                                  "identifier")
+        out.append((p["name"], p["rows"] * p["cols"]))
+    return out
 
 
 def _parameter_index(meta: dict) -> list[tuple[str, int]]:
@@ -93,21 +117,8 @@ def _parameter_index(meta: dict) -> list[tuple[str, int]]:
     return out
 
 
-@functools.cache
-def _law_runtime(path: str) -> ModuleType:
-    """The law's runtime module (``LawDesign.runtime``, shipped as ``_law.py``), loaded
-    from the generator's own file."""
-    spec = importlib.util.spec_from_file_location(f"codegen_law_runtime_{Path(path).stem}",
-                                                  path)
-    if spec is None or spec.loader is None:
-        raise GenerationError("C backend", f"cannot load the law's runtime rules {path}")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _rule_entries(rules: list, what: str) -> dict:
-    """``rules`` (the law runtime's ``Rule`` data) as the C tables of the templates: per
+    """``rules`` (:class:`codegen.rules.Rule` data) as the C tables of the templates: per
     rule its kind code, matrix size, count and offset of its entries in one flat index
     table, bound, rule id and message (``WHAT KEY: PROBLEM [ID]``, the Python runtime's;
     rendered through the ``c_string`` filter)."""
@@ -125,25 +136,15 @@ def _rule_entries(rules: list, what: str) -> dict:
 
 
 def parameter_rules(inp: PackageInput) -> dict:
-    """The rules on p of the law's runtime (``ParameterRules.table``, the table the Python
-    package checks by), as C tables: what ``NAME_controller_check`` checks."""
-    if inp.law.runtime is None:
-        raise GenerationError("C backend", "the law ships no runtime rules for its parameters")
-    mod = _law_runtime(str(inp.law.runtime))
-    meta = inp.metadata
-    x = meta["state_layout"]["x"]
-    table = mod.ParameterRules(meta["p_names"], len(meta["known"]), _block_size(x, "v"),
-                               _block_size(x, "theta_hat")).table(inp.spec.controller.tau_max)
-    return _rule_entries(list(table), "parameter")
+    """The law stage's rules on p (``LawDesign.rules``, the table the Python package checks
+    by, from its metadata), as C tables: what ``NAME_controller_check`` checks."""
+    return _rule_entries(list(inp.law.rules), "parameter")
 
 
-def physical_rules(inp: PackageInput, keys: list[str]) -> dict:
-    """The rules on the plant's θ (``physical_rules`` of the law's runtime), its entries
+def physical_rules(keys: list[str]) -> dict:
+    """The rules on the plant's θ (:func:`codegen.rules.physical_rules`), its entries
     named by ``keys``, as C tables."""
-    if inp.law.runtime is None:
-        raise GenerationError("C backend", "the law ships no runtime rules for its parameters")
-    mod = _law_runtime(str(inp.law.runtime))
-    return _rule_entries(list(mod.physical_rules(keys)), "parameter")
+    return _rule_entries(list(rules.physical_rules(keys)), "parameter")
 
 
 def _goal(meta: dict) -> dict | None:
@@ -155,12 +156,14 @@ def _goal(meta: dict) -> dict | None:
     return {"keys": goal["keys"], "index": [names.index(nm) for nm in goal["p_names"]]}
 
 
-def internal_only(src: str, keep: str) -> str:
-    """CasADi's C of one function with nothing exported: ``keep`` (the evaluation) and the
-    helpers become ``static``; the external-function API (n_in, name_in, sparsity, work,
+def internal_only(src: str, keep: str | tuple[str, ...]) -> str:
+    """CasADi's C of one function (or several) with nothing exported: ``keep`` (the
+    evaluations) and the helpers become ``static``; the external-function API (n_in, name_in, sparsity, work,
     version, …) and its sparsity tables go, so the standalone controller exports only its
     own public functions and compiles warning-free (``-Wall -Wextra -pedantic
     -Wmissing-prototypes``)."""
+    keeps = (keep,) if isinstance(keep, str) else keep
+    wanted = re.compile(rf"\w+ (?:{'|'.join(re.escape(k) for k in keeps)})\(")
     out: list[str] = []
     lines = src.split("\n")
     i = 0
@@ -174,7 +177,7 @@ def internal_only(src: str, keep: str) -> str:
                 i += 1
                 block.append(lines[i])
             i += 1
-            if re.match(rf"\w+ {re.escape(keep)}\(", head):
+            if wanted.match(head):
                 out.append("static " + head)
                 out.extend(block[1:])
             continue
@@ -195,19 +198,48 @@ def _block_size(blocks: list[dict], name: str) -> int:
     return next((b["size"] for b in blocks if b["name"] == name), 0)
 
 
+def _renamed(fn: ca.Function, c_name: str) -> ca.Function:
+    """``fn`` under the C name ``c_name`` (the same graph and port names)."""
+    ins = fn.sx_in()
+    return ca.Function(c_name, ins, fn.call(ins), fn.name_in(), fn.name_out())
+
+
+def _reference_context(meta: dict, c_ref: ca.Function | None) -> dict | None:
+    """What the templates need for ``NAME_controller_step_ref`` (None without
+    ``step_ref``): its C evaluation, bindings, work sizes and reference ports."""
+    if c_ref is None:
+        return None
+    ports = reference_ports(meta)
+    if [nm for nm, _ in ports] != list(REFERENCE_PORTS):
+        raise GenerationError("C backend", f"step_ref's reference ports {ports} are not "
+                              f"{', '.join(REFERENCE_PORTS)}")
+    args, res = step_bindings(meta, "step_ref")
+    return {"c_eval": c_ref.name(), "args": args, "res": res, "ports": ports,
+            "sz_arg": c_ref.sz_arg(), "sz_res": c_ref.sz_res(), "sz_iw": c_ref.sz_iw(),
+            "sz_w": c_ref.sz_w()}
+
+
 def render(inp: PackageInput) -> dict[str, str]:
-    """The controller's header and source, an example ``main.c``, and a Makefile and a
-    CMakeLists.txt that build the static library and the example."""
+    """The controller's header and source, an example ``main.c``, a Makefile and a
+    CMakeLists.txt that build the static and the shared library and the example and
+    install them, and the pkg-config file and CMake package config they install."""
     spec, name, meta = inp.spec, inp.name, inp.metadata
     step = inp.catalogue.functions["step"]
     # its own copy of the step under another C name, so that it links next to
     # NAME_functions.c in one program
-    ins = step.sx_in()
-    c_step = ca.Function(f"{name}_controller_eval", ins, step.call(ins), step.name_in(),
-                         step.name_out())
+    c_step = _renamed(step, f"{name}_controller_eval")
+    # and of step_ref (the tracking step, planar symmetry only) in the same unit
+    step_ref = inp.catalogue.functions.get("step_ref")
+    c_ref = None if step_ref is None else _renamed(step_ref, f"{name}_controller_eval_ref")
+    own = (c_step.name(),) if c_ref is None else (c_step.name(), c_ref.name())
     x, y = meta["state_layout"]["x"], meta["state_layout"]["y"]
     p_port = next(p for p in meta["functions"]["step"]["inputs"] if p["name"] == "p")
     step_args, step_res = step_bindings(meta)
+    # libm by the controller's type: its calls as NAME_SIN(x), sinf or sin (libm.py)
+    casadi_step_c, math = use_math_macros(
+        internal_only(casadi_c([c_step] if c_ref is None else [c_step, c_ref],
+                               f"{name}_controller.c"), own),
+        name, own)
     ctx = dict(
         header_c=header(spec, "//"), name=name, n=_block_size(x, "q"), m=_block_size(x, "v"),
         r=_block_size(y, "tau"), p_theta=_block_size(x, "theta_hat"),
@@ -217,12 +249,17 @@ def render(inp: PackageInput) -> dict[str, str]:
         guard=f"{name.upper()}_CONTROLLER_H",
         sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w(),
         c_step=c_step.name(),
-        casadi_step_c=internal_only(casadi_c([c_step], f"{name}_controller.c"), c_step.name()),
+        casadi_step_c=casadi_step_c, math=math,
         goal=_goal(meta), header_make=header(spec, "#"), p_index=_parameter_index(meta),
-        p_rules=parameter_rules(inp))
+        p_rules=parameter_rules(inp), ref=_reference_context(meta, c_ref))
     env = environment()
     return {f"{name}_controller.h": env.get_template(f"{TEMPLATES}/controller.h.j2").render(**ctx),
             f"{name}_controller.c": env.get_template(f"{TEMPLATES}/controller.c.j2").render(**ctx),
             "main.c": env.get_template(f"{TEMPLATES}/main.c.j2").render(**ctx),
             "Makefile": env.get_template(f"{TEMPLATES}/Makefile.j2").render(**ctx),
-            "CMakeLists.txt": env.get_template(f"{TEMPLATES}/CMakeLists.txt.j2").render(**ctx)}
+            "CMakeLists.txt": env.get_template(f"{TEMPLATES}/CMakeLists.txt.j2").render(**ctx),
+            # what `make install` / `cmake --install` put beside the library (issue 28)
+            f"{name}_controller.pc": env.get_template(
+                f"{TEMPLATES}/controller.pc.j2").render(**ctx, version=__version__),
+            f"{name}_controllerConfig.cmake": env.get_template(
+                f"{TEMPLATES}/controllerConfig.cmake.j2").render(**ctx)}

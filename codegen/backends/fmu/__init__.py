@@ -15,7 +15,10 @@ parameter a tunable parameter ``p.NAME`` (a namespace, as a gain may share its n
 coordinate: ``phi`` in knife_edge), the controller states locals ``state.NAME`` by their
 layout names (``state.m0_hat``). τ is the law at the current communication point (direct
 feedthrough) and ``fmi2DoStep(t, h)`` advances the states as ``Controller.step(t, q, v,
-h)`` does. The plant: τ and the disturbance ``d.NAME`` (τ_d1 per velocity) are inputs, q
+h)`` does. With ``step_ref`` (planar symmetry) the controller also has the reference
+inputs ``x_ref.x1``, ``u_ref.u1``, ``du_ref.du1``, ... and the Boolean input
+``use_reference`` (start false): true, τ and ``fmi2DoStep`` are ``NAME_controller_step_ref``'s
+(appended after the other variables, whose value references stay). The plant: τ and the disturbance ``d.NAME`` (τ_d1 per velocity) are inputs, q
 and v outputs with the spec's initial state as start values, θ ``theta_true.NAME`` and the
 known constants ``p.NAME`` tunable parameters. The names follow the one scheme of
 :mod:`codegen.spec.names` (a coordinate or input is never a block name: ``theta`` beside
@@ -50,7 +53,7 @@ _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 class Variable:
     """One FMI scalar variable: name, value reference, causality, variability, initial
     (None: the FMI default), start value (None: computed), description, the C lvalue that
-    holds it in the instance ``s``, and its unit."""
+    holds it in the instance ``s``, its unit and its FMI type (``Real`` or ``Boolean``)."""
 
     name: str
     vr: int
@@ -61,6 +64,7 @@ class Variable:
     description: str
     c_ref: str
     unit: str | None = None
+    type: str = "Real"
 
     @property
     def kind(self) -> str:
@@ -69,13 +73,14 @@ class Variable:
 
 class _Vars(list):
     def add(self, name, causality, start, description, c_ref, unit=None, *,
-            variability="continuous", initial=None):
+            variability="continuous", initial=None, fmi_type="Real"):
         self.append(Variable(name, len(self), causality, variability, initial, start,
-                             description, c_ref, unit))
+                             description, c_ref, unit, fmi_type))
 
 
 def _units(meta: dict, group: str, names: list[str]) -> list[str | None]:
-    units = (meta.get("units") or {}).get(group)
+    units = (meta.get("velocity_units") if group == "velocities" else
+             (meta.get("units") or {}).get(group))
     return list(units) if units and len(units) == len(names) else [None] * len(names)
 
 
@@ -86,8 +91,9 @@ def controller_variables(meta: dict) -> list[Variable]:
     q, v, tau = meta["coordinates"], meta["velocities"], meta["inputs"]
     for i, (nm, u) in enumerate(zip(q, _units(meta, "coordinates", q), strict=True)):
         out.add(nm, "input", 0.0, f"measured coordinate {nm} of q", f"s->q[{i}]", u)
-    for i, nm in enumerate(v):
-        out.add(nm, "input", 0.0, f"measured velocity {nm} of v (qdot = S(q) v)", f"s->v[{i}]")
+    for i, (nm, u) in enumerate(zip(v, _units(meta, "velocities", v), strict=True)):
+        out.add(nm, "input", 0.0, f"measured velocity {nm} of v (qdot = S(q) v)", f"s->v[{i}]",
+                u)
     for i, (nm, u) in enumerate(zip(tau, _units(meta, "inputs", tau), strict=True)):
         out.add(nm, "output", None, f"control input {nm}: the law (31) at the current "
                 "communication point", f"s->tau[{i}]", u, initial="calculated")
@@ -103,8 +109,49 @@ def controller_variables(meta: dict) -> list[Variable]:
                     and i < len(meta["theta_names"]) else f"controller state {st}[{i}]")
             out.add(f"state.{nm}", "local", float(start[i]),
                     f"{what} (advanced by fmi2DoStep)", f"s->c.{st}[{i}]", initial="exact")
+    _reference_variables(out, meta)
     _check_names(out)
     return out
+
+
+#: the reference inputs of the controller FMU: (block, component letter, what), in the
+#: order of ``step_ref``'s ports x_ref, u_ref, du_ref (X_r, w_r, ẇ_r of the tracking law)
+REFERENCE_INPUTS = (("x_ref", "x", "chained coordinate X_{i} of the reference"),
+                    ("u_ref", "u", "chained input u_{i} of the reference"),
+                    ("du_ref", "du", "time derivative of the chained input u_{i} of the "
+                     "reference"))
+
+
+def reference_sizes(meta: dict) -> dict[str, int] | None:
+    """The sizes of ``step_ref``'s reference ports by name (None without ``step_ref``: a
+    spec without planar symmetry)."""
+    fns = meta["functions"]
+    if "step_ref" not in fns:
+        return None
+    ports = fns["step_ref"]["inputs"][len(fns["step"]["inputs"]):]
+    sizes = {p["name"]: p["rows"] * p["cols"] for p in ports}
+    if list(sizes) != [b for b, _, _ in REFERENCE_INPUTS]:
+        raise GenerationError("FMU backend", f"step_ref's reference ports {list(sizes)} are "
+                              "not x_ref, u_ref, du_ref")
+    return sizes
+
+
+def _reference_variables(out: _Vars, meta: dict) -> None:
+    """With ``step_ref``: after every other variable (the value references of the others
+    stay), the reference inputs ``x_ref.x1``, ..., ``u_ref.u1``, ..., ``du_ref.du1``, ...
+    (start 0) and the Boolean input ``use_reference`` (start false: the plain step)."""
+    sizes = reference_sizes(meta)
+    if sizes is None:
+        return
+    for block, letter, what in REFERENCE_INPUTS:
+        for i in range(sizes[block]):
+            out.add(f"{block}.{letter}{i + 1}", "input", 0.0,
+                    what.format(i=i + 1) + " (used when use_reference is true)",
+                    f"s->{block}[{i}]")
+    out.add("use_reference", "input", 0.0, "true: tau and fmi2DoStep use the reference "
+            "inputs (NAME_controller_step_ref, the frame's pose in p.goal_*); false: the "
+            "spec's law (NAME_controller_step)".replace("NAME", meta["name"]),
+            "s->use_reference", variability="discrete", fmi_type="Boolean")
 
 
 def plant_variables(meta: dict, q0: list[float], v0: list[float]) -> list[Variable]:
@@ -122,9 +169,9 @@ def plant_variables(meta: dict, q0: list[float], v0: list[float]) -> list[Variab
     for i, (nm, u) in enumerate(zip(q, _units(meta, "coordinates", q), strict=True)):
         out.add(nm, "output", float(q0[i]), f"coordinate {nm} of q", f"s->q[{i}]", u,
                 initial="exact")
-    for i, nm in enumerate(v):
+    for i, (nm, u) in enumerate(zip(v, _units(meta, "velocities", v), strict=True)):
         out.add(nm, "output", float(v0[i]), f"velocity {nm} of v (qdot = S(q) v)",
-                f"s->v[{i}]", initial="exact")
+                f"s->v[{i}]", u, initial="exact")
     for i, (nm, val) in enumerate(zip(meta["physical_names"], meta["theta_true"],
                                       strict=True)):
         out.add(f"theta_true.{nm}", "parameter", float(val), f"physical parameter {nm}",
@@ -186,7 +233,10 @@ def _context(inp: PackageInput, kind: str, vs: list[Variable], sources: list[str
         stop_time=repr(float(sim["T"])), step_size=repr(float(sim["dt"])),
         header_c=_header(inp, "//"), header_xml=[ln for ln in xml if REGEN not in ln],
         regenerate=next(ln.split(REGEN, 1)[1] for ln in xml if REGEN in ln),
-        n_q=len(meta["coordinates"]), n_v=len(meta["velocities"]), n_tau=len(meta["inputs"]))
+        n_q=len(meta["coordinates"]), n_v=len(meta["velocities"]), n_tau=len(meta["inputs"]),
+        reals=[v for v in vs if v.type == "Real"],
+        booleans=[v for v in vs if v.type == "Boolean"],
+        ref=reference_sizes(meta) if kind == "controller" else None)
 
 
 def initial_state(inp: PackageInput) -> tuple[list[float], list[float]]:
@@ -245,7 +295,7 @@ def render(inp: PackageInput) -> dict[str, str]:
     ctx.update(_plant_c(inp), q0=q0, v0=v0, p_default=[float(x) for x in meta["p_default"]],
                theta_default=[float(x) for x in meta["theta_true"]],
                n_p=len(meta["p_default"]), n_theta=len(meta["theta_true"]),
-               theta_rules=physical_rules(inp, [v.name for v in pv
+               theta_rules=physical_rules([v.name for v in pv
                                                 if v.c_ref.startswith("s->theta[")]),
                p_rules=parameter_rules(inp))
     out[f"plant/{name}_plant_fmu.c"] = env.get_template(

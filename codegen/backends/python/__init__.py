@@ -5,7 +5,8 @@ header and the docstring); ``_runtime.py`` (the runtime: the same code in every 
 driven by the package's catalogue), ``_controller.py`` (the controller loop) and
 ``_plant.py`` (the plant for the user's integrator), copied verbatim from
 :mod:`codegen.backends.python.shipped`, where they sit under their shipped names;
-``_law.py`` (the law's rules, its ``runtime`` file); ``metadata.json``
+``_rules.py`` (the rule book :mod:`codegen.rules`, whose table on p is in the metadata);
+``metadata.json``
 (:mod:`~codegen.backends.metadata`), and the CasADi C of every function of the catalogue
 in two translation units, compiled into ``NAME_functions.so`` by :mod:`codegen.build`.
 """
@@ -32,6 +33,18 @@ RUNTIME = SHIPPED / "_runtime.py"
 CONTROLLER = SHIPPED / "_controller.py"
 #: the plant for the user's own integrator, copied into every package as ``_plant.py``
 PLANT = SHIPPED / "_plant.py"
+#: the planner (``plan``) and its ``Trajectory``, and the closed loop that follows a plan
+#: or a reference (``simulate(plan=True)``, ``simulate(reference=...)``), copied into
+#: every package verbatim
+PLANNER = ("_trajectory.py", "_planner.py", "_tracking_loop.py")
+#: the references for ``Controller(reference=...)`` (circle, figure8, samples, CSV),
+#: copied into every package as ``_reference.py``
+REFERENCE = SHIPPED / "_reference.py"
+#: the result type (``SimResult``, shared with ``codegen.load_result``) and the parameter
+#: vectors by name (issue 28), copied into every package verbatim
+NAMED = ("_result.py", "_named.py")
+#: the rule book (needs only numpy), copied into every package as ``_rules.py``
+RULES = Path(__file__).resolve().parents[2] / "rules.py"
 
 
 def runtime_source() -> str:
@@ -53,8 +66,8 @@ def c_sources(name: str, function_names: list[str]) -> dict[str, list[str]]:
 
 
 def render(inp: PackageInput) -> dict[str, str]:
-    """``metadata.json``, the CasADi C, ``__init__.py``, ``_runtime.py`` and the law's
-    ``_law.py`` (each static module behind the generated-file header)."""
+    """``metadata.json``, the CasADi C, ``__init__.py``, ``_runtime.py`` and the other
+    shipped modules (each static module behind the generated-file header)."""
     spec, name = inp.spec, inp.name
     fns = inp.catalogue.functions
     order = sorted(fns)
@@ -76,8 +89,11 @@ def render(inp: PackageInput) -> dict[str, str]:
     files["_runtime.py"] = behind_header(header(spec, "#"), runtime_source())
     files["_controller.py"] = behind_header(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
     files["_plant.py"] = behind_header(header(spec, "#"), PLANT.read_text(encoding="utf-8"))
-    if inp.law.runtime is None:
-        raise GenerationError("python backend", inp.law.kind,
-                              "the law ships no runtime rules for its parameters")
-    files["_law.py"] = behind_header(header(spec, "#"), inp.law.runtime.read_text(encoding="utf-8"))
+    for mod in PLANNER:  # the planner and its trajectories (issue 26)
+        files[mod] = behind_header(header(spec, "#"), (SHIPPED / mod).read_text(encoding="utf-8"))
+    files["_reference.py"] = behind_header(header(spec, "#"),
+                                           REFERENCE.read_text(encoding="utf-8"))
+    for mod in NAMED:
+        files[mod] = behind_header(header(spec, "#"), (SHIPPED / mod).read_text(encoding="utf-8"))
+    files["_rules.py"] = behind_header(header(spec, "#"), RULES.read_text(encoding="utf-8"))
     return files

@@ -15,7 +15,7 @@ import sympy as sp
 
 from codegen.laws.design import LawDesign
 from codegen.laws.dynamic import ControlLaw, Kinematic, KinematicInput, KinematicPart, dynamic_law
-from codegen.laws.dynamic_program import RUNTIME, design_from
+from codegen.laws.dynamic_program import design_from
 from codegen.laws.homogeneous.ud import (
     KEYS,
     RHO_POWER_MIN,
@@ -70,8 +70,9 @@ def design(d: Derivation, options: HomogeneousSpec | None = None) -> LawDesign:
 
 #: the registry entry (entry point ``homogeneous`` of ``nhcodegen.laws``)
 PLUGIN = LawPlugin(name="homogeneous", design=design, read_spec=read_homogeneous,
-                   runtime=RUNTIME, gains=tuple(f"hom_{k}" for k in KEYS),
-                   summary="a rho-exponential homogeneous u_d in the dynamic layer")
+                   gains=tuple(f"hom_{k}" for k in KEYS),
+                   summary="a rho-exponential homogeneous u_d in the dynamic layer",
+                   kinematic=homogeneous_kinematic)
 
 __all__ = ["KEYS", "PLUGIN", "RHO_POWER_MIN", "HomogeneousGains", "away_from_target",
            "control_law", "default_gains", "design", "homogeneous_gains",

@@ -17,8 +17,11 @@ from codegen.spec.names import Gain
 
 
 def k_u_gains(d: Derivation, _zf: ZForm, add: Add) -> dict[str, Any]:
-    """k_u1 … k_um of (23), registered right after the known constants."""
+    """k_u1 … k_um of (23), registered right after the known constants (none when the
+    spec gives no k_u: a law other than the paper's may leave it out)."""
     ct = d.spec.controller
+    if not ct.k_u:
+        return {"k_u": ()}
     return {"k_u": tuple(add(Gain(f"k_u{i + 1}", positive=True), ct.k_u[i])
                          for i in range(len(d.v)))}
 

@@ -13,8 +13,9 @@ import sympy as sp
 
 from codegen.laws.design import LawDesign
 from codegen.laws.dynamic import Kinematic, KinematicInput, KinematicPart, dynamic_law
-from codegen.laws.dynamic_program import RUNTIME, design_from
+from codegen.laws.dynamic_program import design_from
 from codegen.laws.registry import LawPlugin
+from codegen.rules import Declared
 from codegen.spec.names import Gain
 
 #: TOML key of [controller.example] → (default, runtime parameter name)
@@ -72,9 +73,15 @@ def kinematic(options: ExampleOptions) -> Kinematic:
 def design(d: Any, options: ExampleOptions | None = None) -> LawDesign:
     """The law for the derivation ``d`` (``options`` None: every default)."""
     law = dynamic_law(d, kinematic(options or ExampleOptions()))
-    return design_from(law, "example", RUNTIME)
+    return design_from(law, "example")
 
 
-PLUGIN = LawPlugin(name="example", design=design, read_spec=read_spec, runtime=RUNTIME,
+PLUGIN = LawPlugin(name="example", design=design, read_spec=read_spec,
+                   # the rule book's rules on the law's gains ex_*: Python, C and the FMU
+                   # refuse ex_k1 <= 0 with the id example.positive
+                   families=(("example", "ex_"),),
+                   rules=(Declared("example.positive", "example", "positive",
+                                   "must be positive"),),
                    gains=tuple(name for _, name in KEYS.values()),
-                   summary="the paper's u_d with its own gains (an example plug-in)")
+                   summary="the paper's u_d with its own gains (an example plug-in)",
+                   kinematic=lambda options: kinematic(options or ExampleOptions()))

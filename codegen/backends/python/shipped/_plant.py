@@ -4,8 +4,10 @@ nhcodegen copies this module verbatim into each package as ``_plant.py``. ``Plan
 evaluates the reduced dynamics (6)-(7), q̇ = S(q) v and M1 v̇ = B1 τ − C1 v − G1 − d, through
 the buffer interface of the compiled ``plant`` function with every argument bound once,
 like ``Controller.step``: a call from ``scipy.integrate.solve_ivp`` or a co-simulation
-costs about as much as the arithmetic, not casadi's argument conversion. Needs only numpy
-and casadi.
+costs about as much as the arithmetic, not casadi's argument conversion. ``Plant.rk4`` is
+one call of the compiled ``plant_rk4`` (one classical RK4 step, four ``plant``
+evaluations in C), bound the same way. θ is taken by name or as a vector and checked
+against the physical region (``_named.theta_vector``). Needs only numpy and casadi.
 """
 
 from __future__ import annotations
@@ -14,51 +16,51 @@ from typing import Any
 
 import numpy as np
 
-from . import _law  # the rules on θ, the file beside this one
+from ._named import PHYSICAL_NAMES, theta_vector
 from ._runtime import (
     _NAME,
-    N_PHYS,
     N_Q,
     N_TAU,
     N_V,
-    THETA_TRUE,
+    P_NAMES,
     Bound,
     _vec,
     _view,
     functions,
-    metadata,
     params,
 )
 
 _ARRAY = np.ndarray
 _TEXT = (str, bytes, bytearray, np.str_, np.bytes_)
-_PHYSICAL = tuple(metadata["physical_names"])
-
-
-def _theta(value: Any) -> np.ndarray:
-    """θ checked by the rules the plant FMU checks too (``_law.physical_rules``: each entry
-    finite and positive, as the spec declares the physical parameters)."""
-    th = _vec(value, N_PHYS, "theta")
-    _law.check_physical(th, _PHYSICAL, _NAME)
-    return th
 
 
 class Plant:
     """q̇ = S v and M1 v̇ = B1 τ − C1 v − G1 − d (eqs. 6-7) at the physical parameters θ.
 
-    ``rhs(q, v, tau, d=None)`` returns (q̇, v̇) as new arrays; ``d`` is the disturbance τ_d1
-    in the velocity coordinates (None: 0); ``rk4(q, v, tau, h, d=None)`` is one RK4 step
-    of ``h`` with τ and d held. ``p`` (the known constants among the runtime
-    parameters; checked like ``params()``) and ``theta`` (default: the spec's true values;
-    each finite and positive) may be assigned.
+    Parameters
+    ----------
+    p : dict or array_like, optional
+        The runtime parameters (only the known constants matter here), checked like
+        ``params()``.
+    theta : dict or array_like, optional
+        The physical parameters: None the spec's true values, a dict by name
+        (``PHYSICAL_NAMES``; a name left out keeps its true value) or a vector; each
+        finite and positive (a negative mass is a ValueError naming it).
+
+    Notes
+    -----
+    ``rhs(q, v, tau, d=None)`` returns (q̇, v̇) as new arrays; ``d`` is the disturbance
+    τ_d1 in the velocity coordinates (None: 0); ``rk4(q, v, tau, h, d=None)`` is one RK4
+    step of ``h`` with τ and d held. ``p`` and ``theta`` may be assigned (``theta`` by
+    name too); ``p_named`` and ``theta_named`` are the same values by name.
     """
 
     __slots__ = ("_p", "_theta", "_q", "_v", "_tau", "_d", "_qdot", "_vdot", "_qm", "_vm",
-                 "_taum", "_dm", "_run", "_bound", "_d_set")
+                 "_taum", "_dm", "_run", "_bound", "_d_set", "_h", "_qn", "_vn", "_step", "_bound_rk4")
 
     def __init__(self, p: Any = None, theta: Any = None) -> None:
         self._p = params(p)
-        self._theta = THETA_TRUE.copy() if theta is None else _theta(theta)
+        self._theta = theta_vector(theta)
         self._q, self._v = np.zeros(N_Q), np.zeros(N_V)
         self._tau, self._d = np.zeros(N_TAU), np.zeros(N_V)
         self._qdot, self._vdot = np.zeros(N_Q), np.zeros(N_V)
@@ -66,9 +68,19 @@ class Plant:
                             d=self._d, theta=self._theta, p=self._p, qdot=self._qdot,
                             vdot=self._vdot)
         self._run = self._bound.run
+        # one RK4 step in one compiled call, on the same input arrays
+        self._h, self._qn, self._vn = np.zeros(1), np.zeros(N_Q), np.zeros(N_V)
+        self._bound_rk4 = Bound(functions["plant_rk4"], "plant_rk4", q=self._q, v=self._v,
+                                tau=self._tau, d=self._d, theta=self._theta, p=self._p,
+                                h=self._h, q_next=self._qn, v_next=self._vn)
+        self._step = self._bound_rk4.run  # the Bound keeps the buffer and its arrays alive
         self._qm, self._vm, self._taum, self._dm = (
             _view(a) for a in (self._q, self._v, self._tau, self._d))
         self._d_set = False
+
+    def __repr__(self) -> str:
+        theta = ", ".join(f"{k}={v:g}" for k, v in self.theta_named.items())
+        return f"Plant({_NAME}, theta={{{theta}}})"
 
     @property
     def p(self) -> np.ndarray:
@@ -79,15 +91,46 @@ class Plant:
         self._p[:] = params(value)
 
     @property
+    def p_named(self) -> dict[str, float]:
+        """The runtime parameters by name (``P_NAMES``)."""
+        return dict(zip(P_NAMES, self._p.tolist(), strict=True))
+
+    @property
     def theta(self) -> np.ndarray:
         return self._theta.copy()
 
     @theta.setter
     def theta(self, value: Any) -> None:
-        self._theta[:] = _theta(value)
+        self._theta[:] = theta_vector(value)
+
+    @property
+    def theta_named(self) -> dict[str, float]:
+        """The physical parameters θ by name (``PHYSICAL_NAMES``)."""
+        return dict(zip(PHYSICAL_NAMES, self._theta.tolist(), strict=True))
 
     def rhs(self, q: Any, v: Any, tau: Any, d: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """(q̇, v̇) at (q, v) under the torques τ and the disturbance d."""
+        """The reduced dynamics (6)-(7) at one point.
+
+        Parameters
+        ----------
+        q, v : array_like
+            The configuration (``N_Q``) and the velocities (``N_V``).
+        tau : array_like
+            The actuator torques (``N_TAU``).
+        d : array_like, optional
+            The disturbance τ_d1 in the velocity coordinates (None: 0).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            (q̇, v̇), new arrays.
+        """
+        self._load(q, v, tau, d)
+        self._run()
+        return self._qdot.copy(), self._vdot.copy()
+
+    def _load(self, q: Any, v: Any, tau: Any, d: Any) -> None:
+        """Copy the inputs into the bound arrays, checked (the fast path for float64)."""
         try:
             if type(q) is _ARRAY and type(v) is _ARRAY and type(tau) is _ARRAY:
                 self._qm[:] = q  # float64 vectors of the right size: the buffer protocol
@@ -106,20 +149,35 @@ class Plant:
             if d is not None:
                 self._d[:] = _vec(d, N_V, "d")
                 self._d_set = True
-        self._run()
-        return self._qdot.copy(), self._vdot.copy()
 
     def rk4(self, q: Any, v: Any, tau: Any, h: float, d: Any = None
             ) -> tuple[np.ndarray, np.ndarray]:
-        """(q, v) one classical RK4 step of ``h`` later, τ and d held over the step (what
-        ``simulate(sampled=True)`` does per step), through :meth:`rhs`."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-        k1q, k1v = self.rhs(q, v, tau, d)
-        k2q, k2v = self.rhs(q + h / 2 * k1q, v + h / 2 * k1v, tau, d)
-        k3q, k3v = self.rhs(q + h / 2 * k2q, v + h / 2 * k2v, tau, d)
-        k4q, k4v = self.rhs(q + h * k3q, v + h * k3v, tau, d)
-        return (q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
-                v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+        """One classical RK4 step of ``h``, τ and d held over the step (what
+        ``simulate(sampled=True)`` does per step), in one compiled call (``plant_rk4``).
+
+        Parameters
+        ----------
+        q, v, tau, d : array_like
+            As for :meth:`rhs`.
+        h : float
+            The step in seconds, finite.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            (q, v) at the end of the step, new arrays.
+        """
+        if type(h) is not float:
+            try:
+                h = float(h)
+            except (TypeError, ValueError):
+                raise ValueError(f"{_NAME}: rk4 needs a step h in seconds, got {h!r}") from None
+        if not -1e300 < h < 1e300:  # NaN fails too
+            raise ValueError(f"{_NAME}: rk4 needs a finite step h, got {h!r}")
+        self._load(q, v, tau, d)
+        self._h[0] = h
+        self._step()
+        return self._qn.copy(), self._vn.copy()
 
     def _convert(self, q: Any, v: Any, tau: Any) -> None:
         try:
