@@ -425,9 +425,15 @@ def _transform(red: Reduced, mode: str) -> _Transform:
     n, m = len(q), S.cols
     ch = spec.chained
     if mode == "auto" or ch.kind == "none":
-        if m != 2:
-            raise SpecError(src, "chained", f"the automatic search is for two inputs (m = {m});"
-                            " give T1 and chains in the [chained] table")
+        if m < 2:
+            raise SpecError(src, "chained", f"the automatic search needs two or more inputs "
+                            f"(m = {m}); give T1 and chains in the [chained] table")
+        if m > 2:  # the extended Goursat construction (issue 27)
+            from codegen.model.search.goursat import construct_multichain, find_multichain
+
+            mc = find_multichain(q, S, spec.angles, model=src)
+            X, chains, domain = construct_multichain(q, S, mc)
+            return _Transform(X, chains, f"automatic search ({mc.method})", domain, mc.h1)
         from codegen.model.search import find_chained_hints
 
         hints = find_chained_hints(q, S, spec.angles, model=src)

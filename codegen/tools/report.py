@@ -162,6 +162,15 @@ def show_geometry(spec: ModelSpec) -> str:
     except ValueError as exc:
         acc = None
         lines.append(f"accessibility: not computed ({exc})")
+    if red.S.cols > 2 and (acc is None or acc.ok):
+        from codegen.model.search.goursat import find_multichain
+
+        lines.append(f"m = {red.S.cols}: the extended Goursat construction (--chained auto)")
+        try:
+            lines.append(find_multichain(red.q, red.S, spec.angles, model=spec.source).text())
+        except CodegenError as exc:
+            lines.append(f"it fails: {exc}")
+        return "\n".join(lines)
     if red.S.cols != 2:
         lines.append(f"m = {red.S.cols}: the constructive method is for two inputs")
         return "\n".join(lines)
