@@ -52,31 +52,59 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-#: the spec's physical constants (codegen/models/unicycle.toml)
+#: the bundled unicycle's physical constants (codegen/models/unicycle.toml); a package's own
+#: are read by ``robot_of``
 M0, I0, R, L = 1.0, 1.0, 0.1, 1.0
-#: wheel mass and width; the chassis takes the rest of m0 and I0
+#: wheel mass and width, per kg of robot and per m of wheel radius (0.01 kg and 2 cm for
+#: the unicycle); the chassis takes the rest of m0 and I0
 WHEEL_MASS, WHEEL_HALF_WIDTH = 0.01, 0.02
 #: casters: radius, distance ahead of / behind the axle, clearance above the floor at rest
-#: (the wheels carry the weight; a caster touches only when the chassis pitches)
+#: (the wheels carry the weight; a caster touches only when the chassis pitches); radius
+#: and distance are for R = 0.1 m and scale with R
 CASTER_RADIUS, CASTER_X, CASTER_GAP = 0.05, 0.3, 0.001
 FRICTION = "1 0.005 0.0001"
 ROOT = Path(__file__).resolve().parent.parent
+#: the known-constant names ``robot_of`` takes for the wheel radius and the half axle
+RADIUS_NAMES = ("R", "r", "wheel_radius", "radius")
+HALF_AXLE_NAMES = ("L", "b", "half_axle", "half_track")
+#: a rest pose (x, y, heading) of the bundled unicycle's q = (x, y, theta)
+POSE = (0, 1, 2)
 
 
-def _wheel_inertia() -> tuple[float, float]:
-    """(spin, diametral) inertia of a solid disc wheel about its centre."""
-    spin = 0.5 * WHEEL_MASS * R**2
-    diam = WHEEL_MASS * (3 * R**2 + (2 * WHEEL_HALF_WIDTH) ** 2) / 12
-    return spin, diam
+class Robot(NamedTuple):
+    """A differential drive: wheel radius R, half axle L, mass m, yaw inertia I about the
+    axle midpoint Q; ``pose`` the indices of (x, y, heading) of Q in q; ``S0`` the map
+    v -> (forward, lateral, turn rate) of Q in the body frame (S of q_dot = S v at heading
+    0, the rows turned into the body frame)."""
+
+    name: str
+    R: float = R
+    L: float = L
+    mass: float = M0
+    yaw_inertia: float = I0
+    pose: tuple[int, int, int] = POSE
+    S0: tuple[tuple[float, float], ...] = ((1.0, 0.0), (0.0, 0.0), (0.0, 1.0))
+
+
+UNICYCLE = Robot("unicycle")
+
+
+def _wheel_inertia(robot: Robot = UNICYCLE) -> tuple[float, float, float]:
+    """(mass, spin, diametral inertia) of a solid disc wheel about its centre."""
+    mass, half_width = WHEEL_MASS * (robot.mass / M0), WHEEL_HALF_WIDTH * (robot.R / R)
+    spin = 0.5 * mass * robot.R**2
+    diam = mass * (3 * robot.R**2 + (2 * half_width) ** 2) / 12
+    return mass, spin, diam
 
 
 def mjcf(start: Sequence[float] = (0.0, 0.0, 0.0), timestep: float = 0.001,
-         wheel_contact: str = "sphere") -> str:
-    """The MJCF of the robot with Q at ``start`` = (x, y, theta).
+         wheel_contact: str = "sphere", robot: Robot = UNICYCLE) -> str:
+    """The MJCF of ``robot`` (default: the bundled unicycle) with Q at ``start`` =
+    (x, y, theta).
 
     ``wheel_contact``: ``"sphere"`` (default) collides each wheel as a sphere of radius R,
     one contact point under the hub like the model's thin wheel (the cylinder is drawn
@@ -86,46 +114,53 @@ def mjcf(start: Sequence[float] = (0.0, 0.0, 0.0), timestep: float = 0.001,
     """
     if wheel_contact not in ("sphere", "cylinder"):
         raise ValueError(f"wheel_contact must be 'sphere' or 'cylinder', got {wheel_contact!r}")
-    spin, diam = _wheel_inertia()
-    chassis_mass = M0 - 2 * WHEEL_MASS
+    r_w, l_w = robot.R, robot.L
+    wheel_mass, spin, diam = _wheel_inertia(robot)
+    scale = r_w / R
+    half_width = WHEEL_HALF_WIDTH * scale
+    chassis_mass = robot.mass - 2 * wheel_mass
     # yaw inertia about Q: chassis + 2 (wheel about its own vertical axis + m_w L^2)
-    chassis_izz = I0 - 2 * (diam + WHEEL_MASS * L**2)
+    chassis_izz = robot.yaw_inertia - 2 * (diam + wheel_mass * l_w**2)
+    if chassis_izz <= 0:
+        raise ValueError(f"{robot.name}: the yaw inertia {robot.yaw_inertia:g} is below "
+                         f"that of the wheels alone ({2 * (diam + wheel_mass * l_w**2):g})")
     # a bar along y: Ixx close to Izz, Iyy small (Ixx + Iyy >= Izz for a physical body)
     chassis_ixx, chassis_iyy = 0.9 * chassis_izz, 0.15 * chassis_izz
     x0, y0, th0 = (float(s) for s in start)
     quat = f"{math.cos(th0 / 2):.17g} 0 0 {math.sin(th0 / 2):.17g}"
     drawn = ' contype="0" conaffinity="0"' if wheel_contact == "sphere" else ""
-    wheel = (f'<inertial pos="0 0 0" mass="{WHEEL_MASS}" '
+    wheel = (f'<inertial pos="0 0 0" mass="{wheel_mass:.17g}" '
              f'diaginertia="{diam:.17g} {spin:.17g} {diam:.17g}"/>\n'
-             f'        <geom type="cylinder" size="{R} {WHEEL_HALF_WIDTH}" zaxis="0 1 0" '
-             f'friction="{FRICTION}" rgba="0.1 0.1 0.1 1"{drawn}/>')
+             f'        <geom type="cylinder" size="{r_w:.17g} {half_width:.17g}" '
+             f'zaxis="0 1 0" friction="{FRICTION}" rgba="0.1 0.1 0.1 1"{drawn}/>')
     if wheel_contact == "sphere":
-        wheel += (f'\n        <geom type="sphere" size="{R}" friction="{FRICTION}" '
+        wheel += (f'\n        <geom type="sphere" size="{r_w:.17g}" friction="{FRICTION}" '
                   f'rgba="0 0 0 0"/>')
-    caster_z = CASTER_RADIUS - R + CASTER_GAP
-    caster = (f'type="sphere" size="{CASTER_RADIUS}" condim="1" priority="1" '
+    caster_r, caster_x = CASTER_RADIUS * scale, CASTER_X * scale
+    caster_z = caster_r - r_w + CASTER_GAP
+    caster = (f'type="sphere" size="{caster_r:.17g}" condim="1" priority="1" '
               f'friction="0 0 0" rgba="0.6 0.6 0.6 1"')
     return f"""
-<mujoco model="diff_drive_unicycle">
+<mujoco model="diff_drive_{robot.name}">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="{timestep}" gravity="0 0 -9.81" integrator="implicitfast"/>
   <worldbody>
     <light pos="0 0 5" dir="0 0 -1"/>
     <geom name="floor" type="plane" size="20 20 0.1" friction="{FRICTION}"/>
-    <body name="chassis" pos="{x0:.17g} {y0:.17g} {R}" quat="{quat}">
+    <body name="chassis" pos="{x0:.17g} {y0:.17g} {r_w:.17g}" quat="{quat}">
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="{chassis_mass:.17g}"
                 diaginertia="{chassis_ixx:.17g} {chassis_iyy:.17g} {chassis_izz:.17g}"/>
-      <geom name="deck" type="box" size="0.35 {L - 2 * WHEEL_HALF_WIDTH} 0.02"
+      <geom name="deck" type="box" size="{3.5 * r_w:.17g} {l_w - 2 * half_width:.17g} 0.02"
             contype="0" conaffinity="0" rgba="0.2 0.4 0.8 1"/>
       <site name="Q" pos="0 0 0" size="0.02"/>
-      <geom name="caster_front" pos="{CASTER_X} 0 {caster_z:.17g}" {caster}/>
-      <geom name="caster_rear" pos="{-CASTER_X} 0 {caster_z:.17g}" {caster}/>
-      <body name="wheel_right" pos="0 {-L} 0">
+      <geom name="caster_front" pos="{caster_x:.17g} 0 {caster_z:.17g}" {caster}/>
+      <geom name="caster_rear" pos="{-caster_x:.17g} 0 {caster_z:.17g}" {caster}/>
+      <body name="wheel_right" pos="0 {-l_w:.17g} 0">
         <joint name="right" type="hinge" axis="0 1 0"/>
         {wheel}
       </body>
-      <body name="wheel_left" pos="0 {L} 0">
+      <body name="wheel_left" pos="0 {l_w:.17g} 0">
         <joint name="left" type="hinge" axis="0 1 0"/>
         {wheel}
       </body>
@@ -139,7 +174,7 @@ def mjcf(start: Sequence[float] = (0.0, 0.0, 0.0), timestep: float = 0.001,
 """
 
 
-def mass_properties(model: Any, data: Any) -> dict[str, float]:
+def mass_properties(model: Any, data: Any, robot: Robot = UNICYCLE) -> dict[str, float]:
     """Total mass and yaw inertia about Q of the compiled robot (after ``mj_forward``), and
     the effective values the motors see (plus the wheels' reflected spin inertia)."""
     import mujoco
@@ -160,23 +195,53 @@ def mass_properties(model: Any, data: Any) -> dict[str, float]:
     for j in ("right", "left"):
         body = model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
         spin += float(model.body_inertia[body][1])  # about the wheel axle (body y)
-    return {"mass": mass, "yaw_inertia": izz, "mass_effective": mass + spin / R**2,
-            "yaw_inertia_effective": izz + spin * L**2 / R**2}
+    return {"mass": mass, "yaw_inertia": izz, "mass_effective": mass + spin / robot.R**2,
+            "yaw_inertia_effective": izz + spin * robot.L**2 / robot.R**2}
+
+
+#: the [limits] of the example's plan variant: the default limits (speed 1 m/s, lateral
+#: acceleration 4.905 m/s^2) give the plan to (2, -1, 0.5) a 0.43 s turning segment at up
+#: to 2.5 rad/s, for which the tracking law asks 21 N m where the wheels' friction carries
+#: 0.49 N m (mu m g / 2 times R): the wheels spin and slide. A turn-rate bound keeps it.
+PLAN_LIMITS = {"v2": 0.5}
+
+
+def _variant_with_limits(spec: str, suffix: str, limits: dict[str, float]) -> str:
+    """``spec``'s text renamed SPEC_SUFFIX with a ``[limits]`` table (it must have none)."""
+    import re
+
+    sys.path.insert(0, str(ROOT))
+    from codegen.spec.variant import spec_text
+
+    text = spec_text(spec)
+    if re.search(r"(?m)^\[limits\]", text):
+        raise ValueError(f"{spec}: has a [limits] table already; generate it yourself")
+    text, n = re.subn(r'(?m)^name = "([^"]*)"', lambda m: f'name = "{m.group(1)}_{suffix}"',
+                      text, count=1)
+    if n != 1:
+        raise ValueError(f"{spec}: no name line")
+    rows = "".join(f"{k} = {float(v)!r}\n" for k, v in limits.items())
+    return text.rstrip("\n") + "\n\n[limits]\n" + rows
 
 
 def generate_package(out_dir: str | Path, spec: str = "unicycle",
-                     law: str = "paper") -> str:
+                     law: str = "paper", limits: dict[str, float] | None = None) -> str:
     """``python cli.py generate SPEC --out OUT_DIR`` with the cli.py of this checkout; with
     ``law="homogeneous"`` the spec's variant with ``[controller] kinematic =
-    "homogeneous"`` (named SPEC_hom). Returns the package name."""
+    "homogeneous"`` (named SPEC_hom); with ``limits`` a variant with that ``[limits]``
+    table (named SPEC_lim, e.g. ``PLAN_LIMITS``). Returns the package name."""
     name = spec
+    text = None
     if law == "homogeneous":
         sys.path.insert(0, str(ROOT))
         from codegen.spec.variant import controller_variant
 
-        name = f"{spec}_hom"
+        name, text = f"{spec}_hom", controller_variant(spec, "hom", law="homogeneous")
+    elif limits:
+        name, text = f"{spec}_lim", _variant_with_limits(spec, "lim", limits)
+    if text is not None:
         path = Path(out_dir) / f"{name}.toml"
-        path.write_text(controller_variant(spec, "hom", law="homogeneous"))
+        path.write_text(text)
         spec = str(path)
     cmd = [sys.executable, str(ROOT / "cli.py"), "generate", spec, "--out", str(out_dir),
            "--quiet"]
@@ -196,6 +261,59 @@ def load_package(package_dir: str | Path, name: str = "unicycle") -> ModuleType:
         sys.path.remove(package_dir)
     sys.path.insert(0, package_dir)
     return importlib.import_module(name)
+
+
+def _known(meta: dict, names: Sequence[str], what: str) -> float:
+    known = meta.get("known") or {}
+    for nm in names:
+        if nm in known:
+            return float(known[nm])
+    raise ValueError(f"{meta['name']}: not a differential drive for this example: no known "
+                     f"constant for the {what} ([parameters.known] {' or '.join(names)}; "
+                     f"it has {', '.join(known) or 'none'})")
+
+
+def robot_of(pkg: ModuleType) -> Robot:
+    """The differential drive of a generated package: R and L from its known constants
+    (``RADIUS_NAMES``, ``HALF_AXLE_NAMES``), m and I from its plant at the true theta
+    (tau = (1, 1) accelerates Q forward by 2 / (R m), tau = (1, -1) turns it by
+    2 L / (R I)). ValueError, one line naming what is missing, when the package is not a
+    differential drive: no pose (x, y, heading), not two wheel torques and two
+    velocities, side slip allowed, or tau acting otherwise."""
+    meta = pkg.metadata
+    name = meta["name"]
+    planar = meta.get("planar") or {}
+    if not planar.get("positions") or not planar.get("headings"):
+        raise ValueError(f"{name}: not a differential drive for this example: no pose "
+                         "(x, y, heading) in [coordinates] position and headings")
+    if (pkg.N_Q, pkg.N_V, pkg.N_TAU) != (3, 2, 2):
+        raise ValueError(f"{name}: not a differential drive for this example: needs q = "
+                         "(x, y, heading), two velocities and two wheel torques, got sizes "
+                         f"{pkg.N_Q}, {pkg.N_V}, {pkg.N_TAU}")
+    coords = list(meta["coordinates"])
+    (px, py), head = planar["positions"][0], planar["headings"][0]
+    pose = (coords.index(px), coords.index(py), coords.index(head))
+    radius = _known(meta, RADIUS_NAMES, "wheel radius")
+    half = _known(meta, HALF_AXLE_NAMES, "half axle")
+    plant = pkg.Plant()
+    q0, zero = np.zeros(3), np.zeros(2)
+    # q_dot = S v at heading 0 is already in the body frame: (forward, lateral, turn rate)
+    S0 = np.stack([plant.rhs(q0, e, zero)[0][list(pose)] for e in np.eye(2)], axis=1)
+    acc = [S0 @ plant.rhs(q0, zero, np.array(tau))[1] for tau in ((1.0, 1.0), (1.0, -1.0))]
+    scale = float(np.max(np.abs(S0)))
+    tol = 1e-9 * max(1.0, *(float(np.max(np.abs(a))) for a in acc))
+    why = None
+    if np.max(np.abs(S0[1])) > 1e-12 * scale or np.linalg.matrix_rank(S0[[0, 2]]) < 2:
+        why = "its velocities are not (forward, turn rate) of a point without side slip"
+    elif abs(acc[0][1]) + abs(acc[0][2]) > tol or acc[0][0] <= 0:
+        why = "tau = (1, 1) does not push the pose point straight forward"
+    elif abs(acc[1][0]) + abs(acc[1][1]) > tol or acc[1][2] <= 0:
+        why = "tau = (1, -1) does not turn it to the left on the spot"
+    if why:
+        raise ValueError(f"{name}: not a differential drive for this example: {why}")
+    return Robot(name, R=radius, L=half, mass=2.0 / (radius * float(acc[0][0])),
+                 yaw_inertia=2.0 * half / (radius * float(acc[1][2])), pose=pose,
+                 S0=tuple(tuple(float(x) for x in row) for row in S0))
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray:
@@ -238,7 +356,7 @@ def _lyapunov(pkg: ModuleType, ctl: Any, t: float, q_world: np.ndarray, v: np.nd
 
 
 def ideal_run(pkg: ModuleType, goal: Sequence[float], start: Sequence[float], T: float,
-              dt: float) -> dict[str, np.ndarray]:
+              dt: float, robot: Robot = UNICYCLE) -> dict[str, np.ndarray]:
     """The package's ``simulate`` of the ideal model from ``start``: no disturbance (the
     MuJoCo run has none), tau held over each step like the MuJoCo loop (``sampled``). A
     goal other than 0 goes to ``simulate(goal=...)`` when it takes one, else the run is
@@ -247,59 +365,78 @@ def ideal_run(pkg: ModuleType, goal: Sequence[float], start: Sequence[float], T:
     kwargs: dict[str, Any] = {"T": T, "dt": dt, "disturbance": None, "sampled": True}
     if any(goal) and "goal" in inspect.signature(pkg.simulate).parameters:
         names = pkg.metadata["coordinates"]
-        sim = pkg.simulate(q0=list(start), goal=dict(zip(names, goal, strict=True)), **kwargs)
+        sim = pkg.simulate(q0=_q_of(robot, start), goal=dict(zip(
+            names, _q_of(robot, goal), strict=True)), **kwargs)
         return {"t": np.asarray(sim["t"]), "q": np.asarray(sim["q"])}
-    sim = pkg.simulate(q0=to_goal_frame(np.asarray(start), goal), **kwargs)
-    return {"t": np.asarray(sim["t"]), "q": from_goal_frame(sim["q"], goal)}
+    sim = pkg.simulate(q0=_q_of(robot, to_goal_frame(np.asarray(start), goal)), **kwargs)
+    q = np.array(sim["q"], dtype=float)
+    q[:, list(robot.pose)] = from_goal_frame(q[:, list(robot.pose)], goal)
+    return {"t": np.asarray(sim["t"]), "q": q}
 
 
-def run(package_dir: str | Path, name: str = "unicycle",
-        goal: Sequence[float] = (0.0, 0.0, 0.0), start: Sequence[float] = (0.5, 0.5, 0.3),
-        T: float = 10.0, dt: float = 0.001, law_label: str | None = None,
-        tau_limit: float | None = None, settle: float = 0.2,
-        ideal: bool = True) -> dict[str, Any]:
-    """Run the MuJoCo robot under the generated controller for T seconds.
+def parse_track(pkg: ModuleType, text: str) -> Any:
+    """A built-in reference of the package from ``circle:r=2,v=0.5`` or ``figure8:a=2,v=0.5``
+    (the keywords of ``pkg.circle`` / ``pkg.figure8``); ValueError naming the problem."""
+    kind, _, rest = text.partition(":")
+    if kind not in ("circle", "figure8"):
+        raise ValueError(f"--track {text!r}: expected circle:r=R,v=V or figure8:a=A,v=V")
+    kwargs: dict[str, float] = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, val = item.partition("=")
+        try:
+            kwargs[key.strip()] = float(val)
+        except ValueError:
+            eq = ""
+        if not eq:
+            raise ValueError(f"--track {text!r}: {item!r} is not KEY=NUMBER")
+    try:
+        return getattr(pkg, kind)(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"--track {text!r}: {exc}") from None
 
-    ``dt`` is both the MuJoCo timestep and the control period. The robot first rests
-    ``settle`` seconds with zero torque (the contacts settle), then t = 0. Returns the
-    trajectory (t, q, v, v_lat, tau, pos_err, head_err, znorm, V), the summary numbers
-    (see ``summary_line``), the mass properties, and the ideal run as ``ideal`` (t, q).
-    ``tau`` is the controller's output; with ``tau_limit`` the motors get it clipped.
-    """
+
+def lateral_acceleration(robot: Robot, v: np.ndarray) -> np.ndarray:
+    """The acceleration of Q across its path on a rolling drive: forward speed times turn
+    rate (the no-slip kinematics; rows of v (..., 2) in the package's velocities)."""
+    body = np.asarray(v) @ np.asarray(robot.S0).T
+    return body[..., 0] * body[..., 2]
+
+
+def _controller(pkg: ModuleType, goal: tuple, start: tuple, robot: Robot, plan: bool,
+                track: str | None) -> tuple[Any, Any]:
+    """The controller of a run and its reference (None: the spec's law toward the goal)."""
+    meta = pkg.metadata
+    goal_kw = dict(zip(meta["coordinates"], _q_of(robot, goal), strict=True))
+    ref = None
+    if track is not None:
+        ref = parse_track(pkg, track)
+    elif plan:
+        ref = pkg.plan(_q_of(robot, start), goal_kw)
+    if ref is not None or any(goal):
+        if "goal" not in inspect.signature(pkg.Controller).parameters:
+            raise ValueError(f"{meta['name']}: this package's Controller takes no goal= "
+                             "(generated by an older nhcodegen): only the origin goal")
+    if ref is not None:
+        return pkg.Controller(goal=goal_kw, reference=ref), ref
+    return (pkg.Controller(goal=goal_kw) if any(goal) else pkg.Controller()), None
+
+
+def _q_of(robot: Robot, pose: Sequence[float]) -> np.ndarray:
+    q = np.zeros(3)
+    q[list(robot.pose)] = pose
+    return q
+
+
+def _loop(model: Any, data: Any, ctl: Any, robot: Robot, start: tuple, N: int, dt: float,
+          tau_limit: float | None) -> dict[str, Any]:
+    """N control steps of dt, one ``mj_step`` each: the measured q, v, side slip, tau."""
     import mujoco
 
-    pkg = load_package(package_dir, name)
-    meta = pkg.metadata
-    if (pkg.N_Q, pkg.N_V, pkg.N_TAU) != (3, 2, 2):
-        raise ValueError(f"{name}: expected q, v, tau of sizes 3, 2, 2 (a unicycle), got "
-                         f"{pkg.N_Q}, {pkg.N_V}, {pkg.N_TAU}")
-    goal = tuple(float(g) for g in goal)
-    start = tuple(float(s) for s in start)
-    if any(goal):
-        if "goal" not in inspect.signature(pkg.Controller).parameters:
-            raise ValueError(f"{name}: this package's Controller takes no goal= (generated "
-                             "by an older nhcodegen): only the origin goal is possible")
-        ctl = pkg.Controller(goal=dict(zip(meta["coordinates"], goal, strict=True)))
-    else:
-        ctl = pkg.Controller()
-    label = law_label or f"{name} ({meta.get('kinematic', 'paper')} kinematic law)"
-
-    model = mujoco.MjModel.from_xml_string(mjcf(start, dt))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    props = mass_properties(model, data)
-    theta_true = np.array([props["mass"], props["yaw_inertia"]])
-    for _ in range(round(settle / dt)):
-        mujoco.mj_step(model, data)
-
-    N = round(T / dt)
     t = np.arange(N + 1) * dt
-    q = np.empty((N + 1, 3))
-    v = np.empty((N + 1, 2))
-    v_lat = np.empty(N + 1)
-    tau = np.zeros((N + 1, 2))
-    heading = start[2]
-    clipped = 0
+    q, v = np.empty((N + 1, 3)), np.empty((N + 1, 2))
+    v_lat, tau = np.empty(N + 1), np.zeros((N + 1, 2))
+    solve = np.linalg.inv(np.asarray(robot.S0)[[0, 2]])  # (forward, turn rate) -> v
+    heading, clipped = start[2], 0
     wall = time.perf_counter()
     for k in range(N + 1):
         pos, quat = data.qpos[0:3], data.qpos[3:7]
@@ -309,8 +446,8 @@ def run(package_dir: str | Path, name: str = "unicycle",
         c, s = math.cos(heading), math.sin(heading)
         vx, vy = data.qvel[0], data.qvel[1]  # world frame, of the body origin Q
         omega_z = data.xmat[1].reshape(3, 3)[2] @ data.qvel[3:6]  # body frame -> world z
-        q[k] = (pos[0], pos[1], heading)
-        v[k] = (c * vx + s * vy, omega_z)
+        q[k, list(robot.pose)] = (pos[0], pos[1], heading)
+        v[k] = solve @ np.array([c * vx + s * vy, omega_z])
         v_lat[k] = -s * vx + c * vy
         if k == N:
             break
@@ -321,37 +458,122 @@ def run(package_dir: str | Path, name: str = "unicycle",
             u = np.clip(u, -tau_limit, tau_limit)
         data.ctrl[:] = u
         mujoco.mj_step(model, data)
-    wall = time.perf_counter() - wall
     tau[N] = tau[N - 1]
+    # MuJoCo resets a diverged simulation (a warning, not an error): count it as diverged
+    unstable = int(data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+                   + data.warning[mujoco.mjtWarning.mjWARN_BADCTRL].number)
+    return {"t": t, "q": q, "v": v, "v_lat": v_lat, "tau": tau, "clipped_steps": clipped,
+            "unstable": unstable, "wall_time": time.perf_counter() - wall}
 
-    q_rel = to_goal_frame(q, goal)
+
+def _ideal_reference_run(pkg: ModuleType, ref: Any, goal_kw: dict, robot: Robot,
+                         start: tuple, N: int, dt: float) -> dict[str, np.ndarray]:
+    """The ideal model (``Plant.rk4``, no disturbance) under a fresh controller of the same
+    reference, tau held over each step like the MuJoCo loop."""
+    ctl, plant = pkg.Controller(goal=goal_kw, reference=ref), pkg.Plant()
+    q, v = _q_of(robot, start), np.zeros(2)
+    qs = [q]
+    for k in range(N):
+        q, v = plant.rk4(q, v, ctl.step(k * dt, q, v, dt), dt)
+        qs.append(q)
+    return {"t": np.arange(N + 1) * dt, "q": np.array(qs)}
+
+
+def _reference_numbers(ref: Any, robot: Robot, run: dict, limit: float | None
+                       ) -> dict[str, Any]:
+    """The reference along the run and how well the robot kept it."""
+    pts = [ref.at(t) for t in run["t"]]
+    q_ref = np.array([pt.q for pt in pts])
+    ix, iy, _ = robot.pose
+    err = np.hypot(run["q"][:, ix] - q_ref[:, ix], run["q"][:, iy] - q_ref[:, iy])
+    t = run["t"]
+    end = float(getattr(ref, "duration", math.inf))
+    steady = t >= (t[-1] - min(10.0, t[-1] / 2) if not math.isfinite(end) else end)
+    if not np.any(steady):
+        steady = t >= t[-1]
+    return {"q_ref": q_ref, "track_err": err, "track_err_max": float(np.max(err)),
+            "track_err_steady": float(np.max(err[steady])),
+            "ref_lat_acc_max": float(np.max(np.abs(lateral_acceleration(
+                robot, np.array([pt.v for pt in pts]))))),
+            "duration": end, "lat_acc_limit": limit}
+
+
+def run(package_dir: str | Path, name: str = "unicycle",
+        goal: Sequence[float] = (0.0, 0.0, 0.0), start: Sequence[float] = (0.5, 0.5, 0.3),
+        T: float = 10.0, dt: float = 0.001, law_label: str | None = None,
+        tau_limit: float | None = None, settle: float = 0.2,
+        ideal: bool = True, plan: bool = False, track: str | None = None) -> dict[str, Any]:
+    """Run the MuJoCo robot of the package (``robot_of``) under its controller for T s.
+
+    ``dt`` is both the MuJoCo timestep and the control period. The robot first rests
+    ``settle`` seconds with zero torque (the contacts settle), then t = 0. ``plan``: the
+    controller follows ``pkg.plan(start, goal)`` and holds the goal after it; ``track``
+    (``circle:r=2,v=0.5``, ``figure8:a=2,v=0.5``): it tracks that reference. Returns the
+    trajectory (t, q, v, v_lat, lat_acc, tau, pos_err, head_err, znorm), the summary
+    numbers (see ``summary_line``), the mass properties, with a reference q_ref and the
+    tracking error, and the ideal run as ``ideal`` (t, q). ``tau`` is the controller's
+    output; with ``tau_limit`` the motors get it clipped.
+    """
+    import mujoco
+
+    pkg = load_package(package_dir, name)
+    meta = pkg.metadata
+    robot = robot_of(pkg)
+    goal = tuple(float(g) for g in goal)
+    start = tuple(float(s) for s in start)
+    ctl, ref = _controller(pkg, goal, start, robot, plan, track)
+    mode = "plan" if ref is not None and track is None else track
+    label = law_label or (f"{name} ({meta.get('kinematic', 'paper')} kinematic law"
+                          + (f", {mode})" if mode else ")"))
+
+    model = mujoco.MjModel.from_xml_string(mjcf(start, dt, robot=robot))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    props = mass_properties(model, data, robot)
+    for _ in range(round(settle / dt)):
+        mujoco.mj_step(model, data)
+    N = round(T / dt)
+    sim = _loop(model, data, ctl, robot, start, N, dt, tau_limit)
+    q, v, t = sim["q"], sim["v"], sim["t"]
+
+    pose = q[:, list(robot.pose)]
+    q_rel = to_goal_frame(pose, goal)
     pos_err = np.hypot(q_rel[:, 0], q_rel[:, 1])
     head_err = _wrap(q_rel[:, 2])
     znorm = np.linalg.norm(q_rel, axis=1)  # the pose error norm (unwrapped heading)
-    V0 = _lyapunov(pkg, pkg.Controller(), 0.0, q_rel[0], v[0], theta_true)
+    theta_true = np.asarray(pkg.THETA_TRUE, dtype=float)
+    V0 = _lyapunov(pkg, pkg.Controller(), 0.0, _q_of(robot, q_rel[0]), v[0], theta_true)
     # the package's V applies the goal frame of ctl.p itself: the world q goes in
     VT = _lyapunov(pkg, ctl, float(t[N]), q[N], v[N], theta_true)
+    lat_acc = lateral_acceleration(robot, v)
+    limit = (meta.get("limits") or {}).get("lateral_acceleration")
     out: dict[str, Any] = {
-        "label": label, "name": name, "goal": goal, "start": start, "T": T, "dt": dt,
-        "t": t, "q": q, "v": v, "v_lat": v_lat, "tau": tau, "pos_err": pos_err,
-        "head_err": head_err, "znorm": znorm, "V0": V0, "VT": VT,
-        "finite": bool(np.all(np.isfinite(q)) and np.all(np.isfinite(v))),
+        **sim, "label": label, "name": name, "goal": goal, "start": start, "T": T, "dt": dt,
+        "robot": robot, "mode": mode, "pos_err": pos_err, "head_err": head_err,
+        "znorm": znorm, "V0": V0, "VT": VT, "lat_acc": lat_acc,
+        "finite": bool(np.all(np.isfinite(q)) and np.all(np.isfinite(v))
+                       and not sim["unstable"]),
         "pos_err0": float(pos_err[0]), "pos_errT": float(pos_err[N]),
         "head_err0": float(head_err[0]), "head_errT": float(head_err[N]),
         "znorm0": float(znorm[0]), "znormT": float(znorm[N]),
-        "slip_max": float(np.max(np.abs(v_lat))),
-        "slip_rms": float(np.sqrt(np.mean(v_lat**2))),
+        "slip_max": float(np.max(np.abs(sim["v_lat"]))),
+        "slip_rms": float(np.sqrt(np.mean(sim["v_lat"] ** 2))),
         "v1_max": float(np.max(np.abs(v[:, 0]))), "v2_max": float(np.max(np.abs(v[:, 1]))),
-        "tau_max": float(np.max(np.abs(tau))), "tau_limit": tau_limit,
-        "clipped_steps": clipped, "theta_hat": ctl.theta_hat, "wall_time": wall,
-        **props,
+        "lat_acc_max": float(np.max(np.abs(lat_acc))), "lat_acc_limit": limit,
+        "tau_max": float(np.max(np.abs(sim["tau"]))), "tau_limit": tau_limit,
+        "theta_hat": ctl.theta_hat, **props,
     }
+    if ref is not None:
+        out.update(_reference_numbers(ref, robot, sim, limit))
     if ideal:
-        sim = ideal_run(pkg, goal, start, T, dt)
-        qi = sim["q"]
+        goal_kw = dict(zip(meta["coordinates"], _q_of(robot, goal), strict=True))
+        ideal_sim = (ideal_run(pkg, goal, start, T, dt, robot) if ref is None else
+                     _ideal_reference_run(pkg, ref, goal_kw, robot, start, N, dt))
+        qi = ideal_sim["q"]
         n = min(len(qi), N + 1)
-        out["ideal"] = sim
-        out["ideal_znormT"] = float(np.linalg.norm(to_goal_frame(qi[-1], goal)))
+        out["ideal"] = ideal_sim
+        out["ideal_znormT"] = float(np.linalg.norm(
+            to_goal_frame(qi[-1, list(robot.pose)], goal)))
         out["deviation_max"] = float(np.max(np.linalg.norm(q[:n] - qi[:n], axis=1)))
         out["deviation_T"] = float(np.linalg.norm(q[n - 1] - qi[n - 1]))
     return out
@@ -368,46 +590,87 @@ def summary_line(r: dict[str, Any]) -> str:
              f"(max |v1| {r['v1_max']:.3f} m/s), max |tau| {r['tau_max']:.4f} N m")
     if r["tau_limit"] is not None:
         line += f" (clipped to {r['tau_limit']:g} on {r['clipped_steps']} steps)"
+    lim = r["lat_acc_limit"]
+    line += (f", lateral acceleration max {r['lat_acc_max']:.3f} m/s^2"
+             + (f" (limit {lim:g})" if lim is not None else ""))
+    if "track_err" in r:
+        what = "plan" if r["mode"] == "plan" else "reference"
+        line += (f"; {what}: asked lateral acceleration max {r['ref_lat_acc_max']:.3f} "
+                 f"m/s^2, position error to it max {r['track_err_max']:.4f} m, steady "
+                 f"{r['track_err_steady']:.4f} m")
+        if r["mode"] == "plan":
+            line += f" (duration {r['duration']:.3f} s)"
     if "ideal" in r:
         line += (f"; ideal ||q(T) - goal|| {r['ideal_znormT']:.4f} vs MuJoCo "
                  f"{r['znormT']:.4f}, max |q_mj - q_ideal| {r['deviation_max']:.4f}")
+    if r["unstable"]:
+        line += f"; DIVERGED (MuJoCo reset the simulation {r['unstable']} times)"
     return line + f"; {r['wall_time']:.2f} s wall"
 
 
-def figure(results: Sequence[dict[str, Any]], path: str | Path) -> bool:
-    """x-y path, pose error and side slip vs time; False when matplotlib is missing."""
+def _figure_style() -> tuple[int, Any]:
+    """(dpi, line style of a declared limit) of ``codegen.tools.figures``: one figure
+    style for the project (fallbacks when this checkout's codegen is not importable)."""
+    sys.path.insert(0, str(ROOT))
     try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from codegen.tools.figures import DPI, LIMIT_STYLE
+    except ImportError:
+        return 110, (0, (4, 2, 1, 2))
+    return DPI, LIMIT_STYLE
+
+
+def figure(results: Sequence[dict[str, Any]], path: str | Path) -> bool:
+    """x-y path (and the plan or reference), pose or tracking error, side slip and lateral
+    acceleration (with the [limits] bound) vs time, in the style of the project's figures;
+    False when matplotlib is missing."""
+    try:
+        from matplotlib.figure import Figure
     except ImportError:
         return False
-    fig, (ax0, ax1, ax2) = plt.subplots(1, 3, figsize=(15, 4.5))
-    for r in results:
-        line, = ax0.plot(r["q"][:, 0], r["q"][:, 1], label=f"{r['label']} (MuJoCo)")
+    dpi, limit_style = _figure_style()
+    fig = Figure(figsize=(14, 8), layout="constrained")
+    ax0, ax1, ax2, ax3 = fig.subplots(2, 2).ravel()
+    for i, r in enumerate(results):
+        color = f"C{i}"
+        ix, iy, _ = r["robot"].pose
+        ax0.plot(r["q"][:, ix], r["q"][:, iy], color=color, label=f"{r['label']} (MuJoCo)")
         if "ideal" in r:
-            ax0.plot(r["ideal"]["q"][:, 0], r["ideal"]["q"][:, 1], "--",
-                     color=line.get_color(), label=f"{r['label']} (ideal model)")
-        ax0.plot(*r["start"][:2], "o", color=line.get_color())
-        ax1.plot(r["t"], r["pos_err"], color=line.get_color(),
-                 label=f"{r['label']}: position error [m]")
-        ax1.plot(r["t"], np.abs(r["head_err"]), ":", color=line.get_color(),
-                 label=f"{r['label']}: |heading error| [rad]")
-        ax2.plot(r["t"], r["v_lat"], color=line.get_color(), label=r["label"])
-    for i, g in enumerate(dict.fromkeys(r["goal"] for r in results)):
-        ax0.plot(g[0], g[1], "k*", markersize=14, label="goal (arrow: heading)" if i == 0 else None)
-        ax0.annotate("", xy=(g[0] + 0.2 * math.cos(g[2]), g[1] + 0.2 * math.sin(g[2])),
-                     xytext=g[:2], arrowprops={"arrowstyle": "->"})
-    ax0.set(xlabel="x [m]", ylabel="y [m]", title="path of Q", aspect="equal")
-    ax1.set(xlabel="t [s]", ylabel="error [m], [rad]", title="pose error")
-    ax2.set(xlabel="t [s]", ylabel="lateral velocity of Q [m/s]",
+            ax0.plot(r["ideal"]["q"][:, ix], r["ideal"]["q"][:, iy], "--", color=color,
+                     lw=0.9, label=f"{r['label']} (ideal model)")
+        if "q_ref" in r:
+            ax0.plot(r["q_ref"][:, ix], r["q_ref"][:, iy], ":", color="0.3", lw=1.2,
+                     label=f"{r['label']}: {'plan' if r['mode'] == 'plan' else 'reference'}")
+            ax1.plot(r["t"], r["track_err"], "--", color=color,
+                     label=f"{r['label']}: distance to the reference (m)")
+        ax0.plot(*r["start"][:2], "o", color=color)
+        ax1.plot(r["t"], r["pos_err"], color=color, label=f"{r['label']}: position error (m)")
+        ax1.plot(r["t"], np.abs(r["head_err"]), ":", color=color,
+                 label=f"{r['label']}: |heading error| (rad)")
+        ax2.plot(r["t"], r["v_lat"], color=color, label=r["label"])
+        ax3.plot(r["t"], r["lat_acc"], color=color, label=r["label"])
+    for i, g in enumerate(dict.fromkeys(r["goal"] for r in results if r["mode"] is None
+                                        or r["mode"] == "plan")):
+        ax0.plot(g[0], g[1], marker="*", ms=13, color="C3", ls="none", zorder=5,
+                 label="goal" if i == 0 else None)
+        ax0.annotate("", xy=(g[0] + 0.3 * math.cos(g[2]), g[1] + 0.3 * math.sin(g[2])),
+                     xytext=g[:2], zorder=5,
+                     arrowprops={"arrowstyle": "-|>", "color": "C3", "lw": 1.6})
+    for k, bound in enumerate(dict.fromkeys(r["lat_acc_limit"] for r in results
+                                            if r["lat_acc_limit"] is not None)):
+        for j, sign in enumerate((1.0, -1.0)):
+            ax3.axhline(sign * bound, color="0.35", lw=0.9, ls=limit_style,
+                        label="[limits] lateral_acceleration" if j == k == 0 else None)
+    ax0.set(xlabel="x (m)", ylabel="y (m)", title="path of Q", aspect="equal")
+    ax1.set(xlabel="t (s)", ylabel="error (m), (rad)", title="pose error")
+    ax2.set(xlabel="t (s)", ylabel="lateral velocity of Q (m/s)",
             title="side slip (ideal model: 0)")
-    for ax in (ax0, ax1, ax2):
+    ax3.set(xlabel="t (s)", ylabel="forward speed x turn rate (m/s²)",
+            title="lateral acceleration of Q")
+    for ax in (ax0, ax1, ax2, ax3):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    fig.savefig(path, dpi=dpi, metadata={"Software": None} if str(path).endswith(".png")
+                else None)
     return True
 
 
@@ -436,28 +699,46 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=0.001, help="timestep = control period")
     ap.add_argument("--tau-limit", type=float, help="clip |tau| to this (default: no clip)")
     ap.add_argument("--figure", help="save a figure (needs matplotlib)")
+    ap.add_argument("--plan", action="store_true", help="follow pkg.plan(start, goal) and "
+                    "hold the goal after it; without --package: the spec's variant with "
+                    "PLAN_LIMITS (SPEC_lim) with the plan against the homogeneous law "
+                    "without one")
+    ap.add_argument("--track", metavar="REF", help="track circle:r=R,v=V or "
+                    "figure8:a=A,v=V (without --package: the spec's own law)")
     args = ap.parse_args(argv)
+    if args.plan and args.track:
+        ap.error("--plan and --track exclude each other")
 
     with tempfile.TemporaryDirectory(prefix="mujoco_unicycle_") as tmp:
         package_dir = Path(args.package) if args.package else Path(tmp)
+        spec = args.spec or "unicycle"
+        runs: list[tuple[str, dict[str, Any]]]
         if args.package:
-            names = [n for n in (args.name or "unicycle").split(",") if n]
+            kw = {"plan": args.plan, "track": args.track}
+            runs = [(n, kw) for n in (args.name or "unicycle").split(",") if n]
+        elif args.plan:
+            runs = [(generate_package(package_dir, spec, limits=PLAN_LIMITS), {"plan": True}),
+                    (generate_package(package_dir, spec, "homogeneous"), {})]
+        elif args.track:
+            runs = [(generate_package(package_dir, spec), {"track": args.track})]
         else:
-            names = [generate_package(package_dir, args.spec or "unicycle", law)
-                     for law in args.laws.split(",") if law]
+            runs = [(generate_package(package_dir, spec, law), {})
+                    for law in args.laws.split(",") if law]
         results: list[dict[str, Any]] = []
-        for name in names:
+        for name, kw in runs:
             try:
                 r = run(package_dir, name, goal=args.goal, start=args.start, T=args.T,
-                        dt=args.dt, tau_limit=args.tau_limit)
+                        dt=args.dt, tau_limit=args.tau_limit, **kw)
             except ValueError as exc:  # a refused argument (the package says which)
                 print(f"error: {exc}", file=sys.stderr)
                 return 2
-            if not results:
+            if not results or r["robot"][1:] != results[-1]["robot"][1:]:
+                rb = r["robot"]
                 print(f"MuJoCo robot: mass {r['mass']:.6f} kg, yaw inertia about Q "
                       f"{r['yaw_inertia']:.6f} kg m^2 (effective, with the wheels' spin: "
                       f"{r['mass_effective']:.6f}, {r['yaw_inertia_effective']:.6f}); "
-                      f"tau limit: {args.tau_limit if args.tau_limit else 'none'}")
+                      f"tau limit: {args.tau_limit if args.tau_limit else 'none'}; wheel "
+                      f"radius {rb.R:g} m, half axle {rb.L:g} m (from {rb.name})")
             print(summary_line(r))
             results.append(r)
     if args.figure:

@@ -25,6 +25,8 @@ mujoco = pytest.importorskip("mujoco")
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "mujoco_unicycle.py"
 START = (0.5, 0.5, 0.3)
+#: the circle's steady tracking error bound (m); see test_tracks_a_circle
+STEADY_CIRCLE = 0.03
 
 
 @pytest.fixture(scope="module")
@@ -158,3 +160,121 @@ def test_homogeneous_law_parks_the_robot_at_a_goal(example, package_dir, hom_dir
     assert hom["znormT"] < 0.25 * paper["znormT"]
     assert 0 < hom["slip_max"] < 0.05
     assert hom["deviation_max"] < 0.05
+
+
+# --------------------------------------------------------------------------------------
+# issue 26 §4: the planner and tracking on the physics engine; issue 28: any differential
+# drive package. Measured on the development machine (mujoco 4.2.0, dt = 1 ms):
+# - plan to (2, -1, 0.5) from rest at 0 with the example's PLAN_LIMITS variant
+#   (``[limits] v2 = 0.5``), 12 s: ||q - goal|| 2.291 -> 0.0036, position error 0.0019 m,
+#   side slip max 2.05e-3 rms 8.9e-4 m/s, lateral acceleration max 0.186 m/s^2 (plan
+#   0.185, limit 4.905), max |tau| 0.289 N m, distance to the plan max 0.0091 m;
+# - circle r = 2 m at 0.5 m/s from 0.5 m off, 30 s: steady error (last 10 s) 0.0062 m.
+
+
+@pytest.fixture(scope="module")
+def plan_dir(example, tmp_path_factory):
+    out = tmp_path_factory.mktemp("mujoco_plan")
+    assert example.generate_package(out, "unicycle", limits=example.PLAN_LIMITS) == \
+        "unicycle_lim"
+    return out
+
+
+def test_plan_reaches_the_far_goal_without_sliding(example, plan_dir):
+    goal = (2.0, -1.0, 0.5)
+    r = example.run(plan_dir, "unicycle_lim", goal=goal, start=(0.0, 0.0, 0.0), T=12.0,
+                    plan=True, ideal=False)
+    assert r["mode"] == "plan" and r["finite"]
+    assert r["duration"] == pytest.approx(10.544, abs=0.01)  # measured 10.5438
+    assert r["pos_err0"] == pytest.approx(math.hypot(2, 1), abs=1e-6)
+    assert r["pos_errT"] < 0.02  # measured 0.0019 m
+    assert abs(r["head_errT"]) < 0.02  # measured 0.0031 rad
+    assert r["slip_max"] < 0.01  # measured 2.05e-3 m/s (the default plan: 0.19)
+    assert r["track_err_max"] < 0.05  # measured 0.0091 m
+    assert r["lat_acc_limit"] == pytest.approx(4.905)
+    assert r["lat_acc_max"] < 0.5 and r["ref_lat_acc_max"] < 0.5  # v2 <= 0.5, |v1| <= 1
+    assert r["tau_max"] < 0.49  # below what friction carries (mu m g / 2 * R); 0.289
+
+
+def test_tracks_a_circle(example, package_dir):
+    """circle:r=2,v=0.5 from 0.5 m off (start (0, -0.5, 0)), 30 s; steady = the last
+    10 s. Measured: steady error 0.0062 m (bound 0.03), side slip max 2.4e-3 m/s."""
+    r = example.run(package_dir, "unicycle", start=(0.0, -0.5, 0.0), T=30.0,
+                    track="circle:r=2,v=0.5", ideal=False)
+    assert r["mode"] == "circle:r=2,v=0.5" and r["finite"]
+    assert r["track_err"][0] == pytest.approx(0.5, abs=1e-6)
+    assert r["track_err_steady"] < STEADY_CIRCLE
+    assert r["slip_max"] < 0.01
+    # on the circle v1 w = v^2 / r = 0.125 m/s^2
+    assert r["ref_lat_acc_max"] == pytest.approx(0.125, rel=1e-6)
+
+
+def test_variant_drive_follows_its_own_constants(example, tmp_path):
+    """A unicycle spec with R = 0.05 m, L = 0.5 m (named unicycle_small): the MuJoCo robot
+    takes them from the package, and the run toward the origin behaves like the ideal
+    model of that package."""
+    from codegen.spec.variant import spec_text
+
+    text = spec_text("unicycle").replace('name = "unicycle"', 'name = "unicycle_small"')
+    text = text.replace("R = 0.1\n", "R = 0.05\n").replace("L = 1.0\n", "L = 0.5\n")
+    spec = tmp_path / "unicycle_small.toml"
+    spec.write_text(text)
+    import subprocess
+
+    subprocess.run([sys.executable, str(EXAMPLE.parents[1] / "cli.py"), "generate",
+                    str(spec), "--out", str(tmp_path), "--quiet"], check=True,
+                   stdout=subprocess.DEVNULL)
+    r = example.run(tmp_path, "unicycle_small", start=START, T=3.0)
+    assert r["robot"][1:5] == (0.05, 0.5, 1.0, 1.0)
+    assert r["mass"] == pytest.approx(1.0, abs=1e-9)
+    assert r["yaw_inertia"] == pytest.approx(1.0, abs=1e-9)
+    model = mujoco.MjModel.from_xml_string(example.mjcf(robot=r["robot"]))
+    right = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "wheel_right")
+    np.testing.assert_allclose(model.body_pos[right], [0.0, -0.5, 0.0])
+    wheel = model.geom_bodyid == right
+    assert np.all(np.isclose(model.geom_size[wheel, 0], 0.05))
+    assert r["finite"] and r["deviation_max"] < 0.02
+
+
+class _Fake:
+    """What robot_of reads of a package, for the refusals."""
+
+    def __init__(self, n_q=3, n_v=2, n_tau=2, planar=True, known=None):
+        self.N_Q, self.N_V, self.N_TAU = n_q, n_v, n_tau
+        self.metadata = {"name": "fake", "coordinates": ["x", "y", "theta"][:n_q],
+                         "planar": {"positions": [["x", "y"]], "headings": ["theta"]}
+                         if planar else None,
+                         "known": {"R": 0.1, "L": 1.0} if known is None else known}
+
+
+@pytest.mark.parametrize("fake, message", [
+    (_Fake(planar=False), "fake: not a differential drive for this example: no pose "
+     "(x, y, heading) in [coordinates] position and headings"),
+    (_Fake(n_tau=3), "fake: not a differential drive for this example: needs q = (x, y, "
+     "heading), two velocities and two wheel torques, got sizes 3, 2, 3"),
+    (_Fake(known={"L": 1.0}), "fake: not a differential drive for this example: no known "
+     "constant for the wheel radius ([parameters.known] R or r or wheel_radius or radius; "
+     "it has L)"),
+    (_Fake(known={"R": 0.1}), "fake: not a differential drive for this example: no known "
+     "constant for the half axle ([parameters.known] L or b or half_axle or half_track; "
+     "it has R)"),
+])
+def test_refuses_what_is_not_a_differential_drive(example, fake, message):
+    with pytest.raises(ValueError) as exc:
+        example.robot_of(fake)
+    assert str(exc.value) == message
+
+
+def test_script_plan_and_track_flags(example, package_dir, capsys):
+    args = ["--package", str(package_dir), "--T", "0.5", "--plan", "--goal", "2,-1,0.5"]
+    assert example.main(args) == 0
+    line = capsys.readouterr().out.splitlines()[1]
+    assert line.startswith("unicycle (paper kinematic law, plan): |pos err| 2.236 ->")
+    assert "lateral acceleration max" in line and "(limit 4.905)" in line
+    assert "plan: asked lateral acceleration max" in line and "(duration 8.827 s)" in line
+    args = ["--package", str(package_dir), "--T", "0.5", "--track", "circle:r=2,v=0.5"]
+    assert example.main(args) == 0
+    assert "reference: asked lateral acceleration max 0.125 m/s^2" in \
+        capsys.readouterr().out
+    assert example.main(["--package", str(package_dir), "--track", "circle:r=2,w=1"]) == 2
+    assert "--track 'circle:r=2,w=1': " in capsys.readouterr().err
