@@ -96,6 +96,27 @@ def test_static_feedback_conditions_fail():
         "m.toml: chained form: static-feedback conditions fail: the derived flag's ranks "
         "3, 4, 6 have increasing increments, which no chained form (8) with one generator "
         "has; a dynamic extension may help")
+    # the refusal shows that no T1 exists: no hint to give one in the [chained] table
+    assert "[chained] table" not in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_tractor_with_steered_trailer_auto_finds_the_given_T1():
+    # tests/models/tractor_steered_trailer.toml: the hand-written T1 (h1 = x, chains
+    # (y, tan θ0), (θ1, x_{2,3})) is what --chained auto finds; before the sample points
+    # were made regular for each h1 (tan(θ0/2) = 1 at a seeded point made L = D(0) ∩ ker dx
+    # look singular) the search returned h1 = y instead
+    from pathlib import Path
+
+    spec = codegen.load_model(Path(__file__).parent / "models" / "tractor_steered_trailer.toml")
+    d = codegen.derive(spec, chained="auto")
+    ch = d.chained_form
+    T1 = [sp.simplify(e) for e in spec.chained.T1]
+    assert ch.chains == ((1, 2), (3, 4))
+    assert [sp.simplify(a - b) for a, b in zip(ch.X, T1, strict=True)] == [0] * 5
+    assert all(c.ok for c in d.checks)
+    assert ch.target is not None and all(v == 0 for v in ch.target.q.values())
+    assert ch.method.startswith("automatic search (extended Goursat construction")
 
 
 def test_no_involutive_subdistribution_found():

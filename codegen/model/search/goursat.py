@@ -150,6 +150,10 @@ class _Search:
     def fail(self, detail: str):
         raise PropertyError(self.model, "chained form", f"{detail}; {HINT}")
 
+    def refuse(self, detail: str):
+        """A failed static-feedback condition: no T1 exists, so no hint to give one."""
+        raise PropertyError(self.model, "chained form", detail)
+
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
@@ -219,9 +223,12 @@ def _derived_flag(sr: _Search) -> tuple[list[list], list[int]]:
         sr.fail(f"the input fields are linearly dependent (rank of S is {len(basis)} < "
                 f"{sr.m})")
     levels = [list(basis)]
+    old = 0     # basis[:old] spans D(i-1): [D(i-1), D(i-1)] ⊂ D(i) needs no bracket
     while len(basis) < sr.n:
         new = list(basis)
         for a, b in itertools.combinations(range(len(basis)), 2):
+            if b < old:
+                continue
             br = sr.alg.bracket(basis[a], basis[b])
             if all(x == 0 for x in br):
                 continue
@@ -231,7 +238,7 @@ def _derived_flag(sr: _Search) -> tuple[list[list], list[int]]:
                     break
         if len(new) == len(basis):
             break
-        basis = new
+        old, basis = len(basis), new
         levels.append(list(basis))
     ranks = [len(b) for b in levels]
     for i, b in enumerate(levels):
@@ -244,7 +251,7 @@ def _derived_flag(sr: _Search) -> tuple[list[list], list[int]]:
         text = f"the derived flag stalls at ranks {', '.join(map(str, ranks))}"
         if not acc.ok:
             raise PropertyError(sr.model, "chained form", acc.text(text))
-        sr.fail(f"static-feedback conditions fail: {text} (< n = {sr.n}) although the "
+        sr.refuse(f"static-feedback conditions fail: {text} (< n = {sr.n}) although the "
                 "Lie brackets reach rank n; a dynamic extension may help")
     return levels, ranks
 
@@ -287,7 +294,7 @@ def _cauchy(sr: _Search, levels: list[list], lengths: tuple[int, ...]
         rk = rks.pop()
         want = expected_cauchy(lengths, i)
         if rk != want:
-            sr.fail(f"static-feedback conditions fail: the Cauchy characteristic of D({i}) "
+            sr.refuse(f"static-feedback conditions fail: the Cauchy characteristic of D({i}) "
                     f"has rank {rk}, the chained form (8) with chain lengths "
                     f"{', '.join(map(str, lengths))} (from the derived flag) needs {want}; "
                     "a dynamic extension may help (as for multi-steering trailers)")
@@ -383,16 +390,31 @@ def _generator(sr: _Search, h1e) -> tuple[int, object, list, list] | None:
     return g, a[g], f1, L0
 
 
+def _regular(sr: _Search, bs: _Basis, dens: Sequence) -> None:
+    """Replace each of the first NPTS sample points at which one of ``dens`` (dh1·s_g, the
+    pivot of L) vanishes: such a point lies outside this h1's domain, and the fields scaled
+    by it degenerate there (a false rank drop, e.g. tan(θ0/2) = 1 for h1 = x)."""
+    for i in range(NPTS):
+        for _ in range(50):
+            try:
+                if all(sr.alg.subs(d, sr.pts[i]) != 0 for d in dens):
+                    break
+            except ZeroDivisionError:
+                pass
+            sr.pts[i] = sr._point()
+            bs.gp.pop(i, None)
+
+
 def _involutive(sr: _Search, L: list[list]) -> bool:
-    """[L, L] ⊂ L, checked exactly at the sample points."""
-    r = sr.ranks(L)
+    """[L, L] ⊂ L, checked exactly at the first NPTS sample points (regular for h1)."""
+    r = [sr.rank_at(L, pt) for pt in sr.pts[:NPTS]]
     if len(set(r)) != 1:
         return False
     for a, b in itertools.combinations(range(len(L)), 2):
         br = sr.alg.bracket(L[a], L[b])
         if all(x == 0 for x in br):
             continue
-        if sr.ranks([*L, br]) != r:
+        if [sr.rank_at([*L, br], pt) for pt in sr.pts[:NPTS]] != r:
             return False
     return True
 
@@ -405,11 +427,13 @@ def _try_h1(sr: _Search, bs: _Basis, h1e, E: list[list], lengths: tuple[int, ...
     if gen is None:
         return None
     g, a, f1, L0 = gen
+    _regular(sr, bs, [a])
     if len(E) < sr.n:   # L = D(k-2) ∩ ker dh1 must be corank one and involutive
         piv = next((e for e in E if alg.lie(h1e, e) != 0), None)
         if piv is None:
             return None
         dp = alg.lie(h1e, piv)
+        _regular(sr, bs, [a, dp])
         L = [[dp * x - alg.lie(h1e, e) * y for x, y in zip(e, piv, strict=True)]
              for e in E if e is not piv]
         if not _involutive(sr, L):
@@ -468,7 +492,7 @@ def find_multichain(q: Sequence[sp.Symbol], S: sp.Matrix, angles: Sequence[sp.Sy
     sr.step("derived flag")
     lengths = chain_lengths(ranks, sr.m)
     if lengths is None:
-        sr.fail(f"static-feedback conditions fail: the derived flag's ranks "
+        sr.refuse(f"static-feedback conditions fail: the derived flag's ranks "
                 f"{', '.join(map(str, ranks))} have increasing increments, which no "
                 "chained form (8) with one generator has; a dynamic extension may help "
                 "(as for multi-steering trailers)")
