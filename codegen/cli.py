@@ -16,6 +16,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 
 class _Parser(argparse.ArgumentParser):
@@ -194,9 +195,8 @@ def _check_figure_options(args: argparse.Namespace) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from codegen.tools import references as refs
-
     from codegen.errors import ArgumentError, SpecError
+    from codegen.tools import references as refs
     from codegen.tools.simulate import ensure_package, import_package, save_result, summary
     from codegen.tools.sweep import check_horizon, check_output, check_plot_dir
 
@@ -222,7 +222,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     _check_goal(goal, pkg)
     if goal is not None:  # the goal is a set of entries of p
         pv.update(pkg.goal_params(goal))
-    say(f"simulating {pkg.metadata['name']} ({'compiled' if pkg.compiled else 'serialized'})")
     dist = None if args.no_disturbance else "paper"
     run: dict = dict(T=args.T, dt=args.dt, seed=args.seed, disturbance=dist,
                      sampled=args.sampled)
@@ -232,6 +231,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         run.update(goal=goal, plan=True)
     elif track is not None:
         run["reference"] = refs.make_reference(track, pkg)
+    say(f"simulating {pkg.metadata['name']} ({'compiled' if pkg.compiled else 'serialized'})")
     try:
         res = pkg.simulate(p=pv or None, **run)
     except pkg.SimulationError as exc:
@@ -255,23 +255,27 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                             disturbance=dist, goal=goal)
         print(f"wrote {saved}")
     if args.plot:
-        from codegen.tools.figures import write_figures
-
-        ablation = None
-        if not args.no_ablation:
-            say("ablation runs")
-            base = dict(pv)
-            ablation = {"paper law": res}
-            ablation["adaptation off"] = pkg.simulate(p={**base, "adapt_scale": 0.0}, **run)
-            ablation["no sliding term"] = pkg.simulate(p={**base, "sliding_scale": 0.0},
-                                                       **run)
-        files = write_figures(res, pkg.metadata, args.plot, ablation=ablation,
-                              disturbance=dist is not None,
-                              target=None if goal is None else pkg.goal_q(p=pv),
-                              fmt=args.format or "png", dpi=args.dpi or FIGURE_DPI)
-        print(f"wrote {len(files)} figures to {args.plot}: "
-              + ", ".join(f.name for f in files))
+        _plot(args, pkg, res, run, pv, goal is not None, say)
     return 0
+
+
+def _plot(args: argparse.Namespace, pkg: Any, res: dict, run: dict, pv: dict, goal: bool,
+          say: Any) -> None:
+    """``simulate --plot``: the ablation runs (the same run with adaptation off, without
+    the sliding term) and the figures, the goal's target q drawn in a goal run."""
+    from codegen.tools.figures import write_figures
+
+    ablation = None
+    if not args.no_ablation:
+        say("ablation runs")
+        ablation = {"paper law": res}
+        ablation["adaptation off"] = pkg.simulate(p={**pv, "adapt_scale": 0.0}, **run)
+        ablation["no sliding term"] = pkg.simulate(p={**pv, "sliding_scale": 0.0}, **run)
+    files = write_figures(res, pkg.metadata, args.plot, ablation=ablation,
+                          disturbance=run["disturbance"] is not None,
+                          target=pkg.goal_q(p=pv) if goal else None,
+                          fmt=args.format or "png", dpi=args.dpi or FIGURE_DPI)
+    print(f"wrote {len(files)} figures to {args.plot}: " + ", ".join(f.name for f in files))
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -11,7 +11,7 @@ import pytest
 
 import codegen
 from codegen import backends
-from codegen.backends.python import CONTROLLER, PLANNER, PLANT, RUNTIME, SHIPPED
+from codegen.backends.python import CONTROLLER, PLANT, RUNTIME, SHIPPED, SHIPPED_MODULES
 from codegen.build.compile import (
     BATCH_CFLAGS,
     FMU_CFLAGS,
@@ -223,7 +223,7 @@ def test_the_shipped_files_sit_in_their_own_folder():
     for old in ("runtime.py", "controller.py", "plant.py"):
         assert not (ROOT / "backends" / "python" / old).exists(), old
     # every relative import of a shipped file names a sibling under its shipped name
-    for path in (RUNTIME, CONTROLLER, PLANT, *(SHIPPED / m for m in PLANNER)):
+    for path in (SHIPPED / m for m in SHIPPED_MODULES):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.level:
                 names = [node.module] if node.module else [a.name for a in node.names]

@@ -115,11 +115,16 @@ def test_sketches_are_visible():
     assert sum(b.sketch for b in ALL) >= 2
 
 
-def _workdir(tmp_path: Path) -> Path:
+def _workdir(tmp_path: Path, unicycle: Path | None = None) -> Path:
+    """A fresh working directory with ``cli.py`` and ``examples/``; with ``unicycle`` (a
+    generated package) also a copy of it in ``generated/``, which the commands reuse as a
+    fresh package (same spec hash and build record) instead of generating it again."""
     work = tmp_path / "work"
     work.mkdir()
     shutil.copy(ROOT / "cli.py", work / "cli.py")
     (work / "examples").symlink_to(ROOT / "examples")
+    if unicycle is not None:
+        shutil.copytree(unicycle, work / "generated" / "unicycle")
     return work
 
 
@@ -144,8 +149,8 @@ def run_block(b: Block, work: Path, n: int) -> str:
 
 @pytest.mark.slow  # each page generates, compiles and simulates what it shows
 @pytest.mark.parametrize("page", RUNNABLE_PAGES)
-def test_page_blocks_run(page, tmp_path):
-    work = _workdir(tmp_path)
+def test_page_blocks_run(page, tmp_path, shared_package):
+    work = _workdir(tmp_path, shared_package("unicycle"))
     page_blocks = [b for b in ALL if b.page == page]
     last = None
     for n, b in enumerate(page_blocks):

@@ -3,10 +3,10 @@ fallback without a compiler, the controller loop, simulate() and the RK4 step.""
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -125,10 +125,10 @@ def test_headers_hash_and_no_machine_paths(pkg_dir, tmp_path_factory):
         blob = _decode_casadi(raw) if rel.endswith(".casadi") else raw
         for bad in forbidden:
             assert bad.encode() not in blob, f"{rel} contains the machine path {bad!r}"
-    # __init__.py, _runtime.py, _controller.py, _plant.py, _rules.py, _trajectory.py,
-    # _planner.py, _result.py, _named.py, two CasADi C files, the batched loop's C,
-    # controller .c/.h, main.c
-    assert n_text == 15
+    # __init__.py, _rules.py, every shipped module (SHIPPED_MODULES), two CasADi C files,
+    # the batched loop's C, controller .c/.h, main.c
+    from codegen.backends.python import SHIPPED_MODULES
+    assert n_text == 2 + len(SHIPPED_MODULES) + 6
     # metadata.json (JSON has no comments) carries the same provenance as keys
     assert meta["spec_source"] == "unicycle.toml"
 
@@ -630,10 +630,17 @@ def test_simulate_equals_a_loop_of_sim_steps(pkg):
 def test_generated_init_has_no_generator_imports(pkg_dir):
     """The package's modules import the standard library, numpy and casadi only (and one
     another: ``from . import _rules``), never the generator."""
-    for rel in ("__init__.py", "_runtime.py", "_controller.py", "_plant.py", "_rules.py",
-                "_trajectory.py", "_planner.py", "_result.py", "_named.py"):
+    from codegen.backends.python import SHIPPED_MODULES
+
+    for rel in ("__init__.py", "_rules.py", *SHIPPED_MODULES):
         src = (pkg_dir / rel).read_text()
-        imports = set(re.findall(r"(?m)^\s*(?:import|from)\s+([A-Za-z_][\w]*|\.)", src))
-        assert imports <= {"__future__", "collections", "dataclasses", "json", "math", "os", "sys",
+        imports = set()
+        for node in ast.walk(ast.parse(src)):  # the imports themselves, not text
+            if isinstance(node, ast.ImportFrom):
+                imports.add("." if node.level else node.module.split(".")[0])
+            elif isinstance(node, ast.Import):
+                imports.update(a.name.split(".")[0] for a in node.names)
+        assert imports <= {"__future__", "collections", "csv", "dataclasses", "json", "math", "types",
+                           "os", "sys",
                            "tempfile", "typing", "warnings", "pathlib", "casadi", "numpy",
                            "."}, (rel, imports)

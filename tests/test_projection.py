@@ -306,7 +306,7 @@ def test_batched_lanes_keep_the_estimates_in_their_bounds(unicycle_projected):
     pv = pkg.params(gains)
     xb = rt.block_slices(pkg.metadata["state_layout"]["x_z"])
     x0 = np.ascontiguousarray(np.array(
-        [rt._to_xz(rt.initial_state(c[0], np.zeros(rt.N_V)), pv) for c in cases]).T)
+        [pkg._simulate._to_xz(rt.initial_state(c[0], np.zeros(rt.N_V)), pv) for c in cases]).T)
     nx, ny = x0.shape[0], rt.NY
     theta = np.ascontiguousarray(np.array([c[1] for c in cases], dtype=float).T)
     W = np.ascontiguousarray(np.stack([pkg.disturbance_signal(K, dt, c[2]) for c in cases],

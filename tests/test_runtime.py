@@ -14,7 +14,7 @@ import pytest
 
 import codegen.rules as rule_book
 from codegen.backends.c import controller_states, step_bindings
-from codegen.backends.python import CONTROLLER, PLANNER, PLANT, RUNTIME, SHIPPED
+from codegen.backends.python import CONTROLLER, PLANT, RUNTIME, SHIPPED, SHIPPED_MODULES
 from codegen.errors import GenerationError
 from codegen.tools.simulate import import_package
 
@@ -46,10 +46,7 @@ def test_runtime_type_checks(tmp_path):
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    shutil.copy(RUNTIME, pkg / "_runtime.py")
-    shutil.copy(CONTROLLER, pkg / "_controller.py")
-    shutil.copy(PLANT, pkg / "_plant.py")
-    for mod in PLANNER:  # the planner and its trajectories
+    for mod in SHIPPED_MODULES:  # every shipped module, as it ships
         shutil.copy(SHIPPED / mod, pkg / mod)
     shutil.copy(RULES_PY, pkg / "_rules.py")
     res = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
@@ -73,8 +70,7 @@ def test_package_runtime_is_the_runtime_module_verbatim(unicycle_dir):
     assert _without_header(text) == RUNTIME.read_text(encoding="utf-8")
     book = (unicycle_dir / "_rules.py").read_text(encoding="utf-8")
     assert _without_header(book) == RULES_PY.read_text(encoding="utf-8")
-    for rel, src in (("_controller.py", CONTROLLER), ("_plant.py", PLANT),
-                     *((m, SHIPPED / m) for m in PLANNER)):
+    for rel, src in ((m, SHIPPED / m) for m in SHIPPED_MODULES):
         text = (unicycle_dir / rel).read_text(encoding="utf-8")
         assert _without_header(text) == src.read_text(encoding="utf-8"), rel
 

@@ -234,9 +234,10 @@ def test_unknown_and_coordinate_named_like_gains_do_not_merge(tmp_path, shared_p
     a = import_package(generate(d, GenerateConfig(out=tmp_path / "a")).path)
     b = import_package(generate(str(ref_spec), GenerateConfig(out=tmp_path / "b")).path)
     # c and phi are the gains, once each; the goal's entries follow the heading's name
-    assert a.P_NAMES[:-3] == b.P_NAMES[:-3]
-    assert (a.P_NAMES[-3:], b.P_NAMES[-3:]) == (("goal_x", "goal_y", "goal_phi"),
-                                                ("goal_x", "goal_y", "goal_theta"))
+    ga, gb = a.P_NAMES.index("goal_x"), b.P_NAMES.index("goal_x")
+    assert a.P_NAMES[:ga] == b.P_NAMES[:gb] and a.P_NAMES[ga + 3:] == b.P_NAMES[gb + 3:]
+    assert (a.P_NAMES[ga:ga + 3], b.P_NAMES[gb:gb + 3]) == (("goal_x", "goal_y", "goal_phi"),
+                                                            ("goal_x", "goal_y", "goal_theta"))
     ca_, cb = a.Controller(p={"c": 0.7, "phi": 0.3}), b.Controller(p={"c": 0.7, "phi": 0.3})
     rng = np.random.default_rng(1)
     for k in range(20):

@@ -111,7 +111,7 @@ def run_group_batched(pkg: ModuleType, cases: list[tuple], T: float, dt: float,
     m = int(rt.port("sim_chunk", "w")["rows"])
     nv = rt.N_V
     x = np.ascontiguousarray(np.array(
-        [rt._to_xz(rt.initial_state(c[0], np.zeros(nv)), pv) for c in cases]).T)  # nx × R
+        [pkg._simulate._to_xz(rt.initial_state(c[0], np.zeros(nv)), pv) for c in cases]).T)  # nx × R
     nx, ny = x.shape[0], max(sl.stop for sl in yb.values())
     theta = np.ascontiguousarray(np.array([c[1] for c in cases], dtype=float).T)
     W = np.zeros((nchunks * K, m, R))

@@ -1,4 +1,5 @@
-"""Figures of a closed-loop run (matplotlib, PNG): states, inputs, estimates, V, path.
+"""Figures of a closed-loop run (matplotlib; PNG, PDF or SVG): states, inputs, estimates,
+V, path; with a plan or a reference also the tracking error and the declared [limits].
 
 :func:`build_figures` makes the :class:`~matplotlib.figure.Figure` objects (nothing is
 drawn on screen, no pyplot state), :func:`write_figures` saves them. Every axis is
@@ -37,6 +38,13 @@ ABLATION_STYLES = {
     "no sliding term": {"color": "C2", "ls": ":", "lw": 1.4, "zorder": 3},
 }
 _OTHER_STYLES = ({"color": "C3", "ls": "-.", "lw": 1.2}, {"color": "C4", "ls": "-", "lw": 0.8})
+#: the figure of a run with a plan or a reference (issue 26), besides FIGURE_NAMES
+TRACKING_FIGURE = "tracking"
+#: how a declared bound of ``[limits]`` is drawn
+LIMIT_STYLE = (0, (4, 2, 1, 2))
+#: ``write_figures`` formats and the resolution by default (dots per inch)
+FORMATS = ("png", "pdf", "svg")
+DPI = 110
 
 
 def _figure(rows: int, height: float, width: float = 7.0) -> tuple[Figure, list[Axes]]:
@@ -89,17 +97,37 @@ def _positive(v: np.ndarray) -> np.ndarray:
     return np.where(v > 0, v, np.nan)
 
 
-def states_figure(res: dict, meta: dict) -> Figure:
-    """q(t), one panel per unit (m, rad, ...), and the chained coordinates Z(t)."""
+def _limit_lines(ax: Axes, bound: float, label: str) -> None:
+    """A declared bound |value| ≤ bound (``[limits]``) as two lines at ±bound."""
+    for k, sign in enumerate((1.0, -1.0)):
+        ax.axhline(sign * bound, color="0.35", lw=0.9, ls=LIMIT_STYLE,
+                   label=label if k == 0 else None)
+
+
+def states_figure(res: dict, meta: dict, target: np.ndarray | None = None) -> Figure:
+    """q(t), one panel per unit (m, rad, ...), and the chained coordinates Z(t); a goal
+    run's target q (``target``) as a dashed line per coordinate, a reference run's q_ref
+    dotted, the coordinate bounds of ``[limits]`` as lines at ±bound."""
     t = np.asarray(res["t"])
     q, Z = np.asarray(res["q"]), np.asarray(res["Z"])
+    q_ref = res.get("q_ref")
+    bounds = ((meta.get("limits") or {}).get("coordinates")) or {}
     q_units, _ = units(meta)
     groups = list(dict.fromkeys(q_units))
     fig, axes = _figure(len(groups) + 1, 2.0 * (len(groups) + 1) + 0.6)
     for ax, unit in zip(axes, groups, strict=False):
         for i, (nm, u) in enumerate(zip(meta["coordinates"], q_units, strict=True)):
-            if u == unit:
-                ax.plot(t, q[:, i], lw=1.2, label=nm)
+            if u != unit:
+                continue
+            line, = ax.plot(t, q[:, i], lw=1.2, label=nm)
+            if q_ref is not None:
+                ax.plot(t, np.asarray(q_ref)[:, i], lw=0.9, ls=":", color=line.get_color(),
+                        label=f"{nm} reference")
+            if target is not None:
+                ax.axhline(float(target[i]), lw=0.9, ls="--", color=line.get_color(),
+                           label=f"{nm} goal = {float(target[i]):.4g}")
+            if nm in bounds:
+                _limit_lines(ax, float(bounds[nm]), f"|{nm}| limit {float(bounds[nm]):g}")
         ax.set_ylabel(f"q ({unit})")
         ax.legend(loc="best", fontsize="small")
     ax = axes[-1]
@@ -170,8 +198,21 @@ def lyapunov_figure(res: dict, meta: dict) -> Figure:
     return fig
 
 
-def path_figure(res: dict, meta: dict) -> Figure:
-    """The path of the first two coordinates, with arrows along the first angle."""
+def _goal_marker(ax: Axes, target: np.ndarray, heading: int | None, scale: float) -> None:
+    """The goal pose: a marker at its position and an arrow along its heading."""
+    x, y = float(target[0]), float(target[1])
+    ax.plot(x, y, marker="*", ms=13, color="C3", ls="none", zorder=5, label="goal")
+    if heading is not None:
+        a = float(target[heading])
+        ax.annotate("", xy=(x + 3 * scale * np.cos(a), y + 3 * scale * np.sin(a)),
+                    xytext=(x, y), zorder=5,
+                    arrowprops={"arrowstyle": "-|>", "color": "C3", "lw": 1.6})
+
+
+def path_figure(res: dict, meta: dict, target: np.ndarray | None = None) -> Figure:
+    """The path of the first two coordinates, with arrows along the first angle; a
+    reference run's planned (reference) path dashed, a goal run's goal pose (``target``,
+    q) as a marker with an arrow along its heading."""
     from matplotlib.figure import Figure
 
     q, t = np.asarray(res["q"]), np.asarray(res["t"])
@@ -179,6 +220,10 @@ def path_figure(res: dict, meta: dict) -> Figure:
     q_units, _ = units(meta)
     fig = Figure(figsize=(6, 6), layout="constrained")
     ax = fig.add_subplot()
+    if res.get("q_ref") is not None:
+        q_ref = np.asarray(res["q_ref"])
+        ax.plot(q_ref[:, 0], q_ref[:, 1], lw=1.4, ls="--", color="0.45",
+                label="planned path" if res.get("planned") else "reference path")
     ax.plot(q[:, 0], q[:, 1], lw=1, label="path")
     ax.plot(q[0, 0], q[0, 1], "go", label="start")
     ax.plot(q[-1, 0], q[-1, 1], "rs", label="end")
@@ -192,11 +237,76 @@ def path_figure(res: dict, meta: dict) -> Figure:
                   angles="xy", scale_units="xy", scale=1, width=0.004, color="k",
                   label=f"heading {angles[0]}")
         heading = f" and heading {angles[0]}"
+    if target is not None:
+        head = (meta.get("planar") or {}).get("headings") or angles
+        _goal_marker(ax, np.asarray(target, dtype=float),
+                     coords.index(head[0]) if head else None,
+                     0.05 * max(np.ptp(q[:, 0]), np.ptp(q[:, 1]), 1e-3))
     ax.set(xlabel=f"{coords[0]} ({q_units[0]})", ylabel=f"{coords[1]} ({q_units[1]})",
            title=f"{meta['name']}: path of ({coords[0]}, {coords[1]}){heading}")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def _point_motion(res: dict, meta: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``[coordinates] position`` point's position, speed |ṗ| and lateral acceleration
+    |ṗ × p̈| / |ṗ| (central differences of the sampled run; NaN where the point is at
+    rest, below 1e-6 of its top speed)."""
+    coords = meta["coordinates"]
+    names = ((meta.get("planar") or {}).get("positions") or [coords[:2]])[0]
+    t = np.asarray(res["t"], dtype=float)
+    pos = np.asarray(res["q"], dtype=float)[:, [coords.index(n) for n in names]]
+    vel = np.gradient(pos, t, axis=0)
+    acc = np.gradient(vel, t, axis=0)
+    speed = np.linalg.norm(vel, axis=1)
+    moving = speed > 1e-6 * max(float(speed.max()), 1e-300)
+    cross = np.abs(vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0])
+    lateral = np.where(moving, cross / np.where(moving, speed, 1.0), np.nan)
+    return pos, speed, lateral
+
+
+def tracking_figure(res: dict, meta: dict) -> Figure:
+    """A run with a plan or a reference: the position error of the ``[coordinates]
+    position`` point (log axis), the velocities v(t), the point's speed and lateral
+    acceleration, each with its declared bound of ``[limits]`` as lines."""
+    t = np.asarray(res["t"])
+    q_units, _ = units(meta)
+    limits = meta.get("limits") or {}
+    coords = meta["coordinates"]
+    names = ((meta.get("planar") or {}).get("positions") or [coords[:2]])[0]
+    unit = q_units[coords.index(names[0])]
+    fig, axes = _figure(4, 8.5)
+    err = np.asarray(res["position_error"])
+    axes[0].plot(t, _positive(err), lw=1.0, color="C3", label="position error")
+    set_log_axis(axes[0], [err])
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel(f"|p − p_ref| ({unit})")
+    v = np.asarray(res["v"])
+    vel_names = meta.get("velocities") or [f"v{i + 1}" for i in range(v.shape[1])]
+    bounds = limits.get("velocities") or {}
+    for i, nm in enumerate(vel_names):
+        axes[1].plot(t, v[:, i], lw=1.0, color=f"C{i}", label=nm)
+        if nm in bounds:
+            _limit_lines(axes[1], float(bounds[nm]), f"|{nm}| limit {float(bounds[nm]):g}")
+    axes[1].set_ylabel("v (the spec's velocities)")
+    _, speed, lateral = _point_motion(res, meta)
+    axes[2].plot(t, speed, lw=1.0, color="C0", label=f"speed of ({names[0]}, {names[1]})")
+    if limits.get("speed"):
+        axes[2].axhline(float(limits["speed"]), color="0.35", lw=0.9, ls=LIMIT_STYLE,
+                        label=f"speed limit {float(limits['speed']):g}")
+    axes[2].set_ylabel(f"|ṗ| ({unit}/s)")
+    axes[3].plot(t, lateral, lw=1.0, color="C1", label="lateral acceleration")
+    if limits.get("lateral_acceleration"):
+        axes[3].axhline(float(limits["lateral_acceleration"]), color="0.35", lw=0.9,
+                        ls=LIMIT_STYLE, label="lateral acceleration limit "
+                        f"{float(limits['lateral_acceleration']):g}")
+    axes[3].set_ylabel(f"|ṗ × p̈|/|ṗ| ({unit}/s²)")
+    for ax in axes:
+        ax.legend(loc="best", fontsize="small")
+    what = "plan" if res.get("planned") else "reference"
+    axes[0].set_title(f"{meta['name']}: tracking of the {what}, velocities and [limits]")
     return fig
 
 
@@ -252,7 +362,8 @@ def ablation_figure(ablation: dict, meta: dict, disturbance: bool = True) -> Fig
 
 
 def build_figures(res: dict, meta: dict, ablation: dict | None = None,
-                  disturbance: bool = True) -> dict[str, Figure]:
+                  disturbance: bool = True, target: np.ndarray | None = None
+                  ) -> dict[str, Figure]:
     """The figures of a run, not saved: file stem (:data:`FIGURE_NAMES`) → Figure.
 
     Parameters
@@ -267,40 +378,66 @@ def build_figures(res: dict, meta: dict, ablation: dict | None = None,
         ``"no sliding term"``); no ablation figure when None or empty.
     disturbance : bool
         Whether the runs had the disturbance τ_d3 (said in the ablation figure's title).
+    target : array, optional
+        A goal run's target q (the package's ``goal_q``): a line per coordinate in the
+        state panels and the goal pose in the path.
 
     Returns
     -------
     dict of str to matplotlib.figure.Figure
+        :data:`FIGURE_NAMES`, and :data:`TRACKING_FIGURE` for a run with a plan or a
+        reference (one with ``position_error``).
     """
-    figs = {"fig2_states": states_figure(res, meta), "fig3_torques": inputs_figure(res, meta),
+    figs = {"fig2_states": states_figure(res, meta, target),
+            "fig3_torques": inputs_figure(res, meta),
             "fig4_estimates": estimates_figure(res, meta),
-            "lyapunov": lyapunov_figure(res, meta), "path": path_figure(res, meta)}
+            "lyapunov": lyapunov_figure(res, meta), "path": path_figure(res, meta, target)}
     if ablation:
         figs["ablation"] = ablation_figure(ablation, meta, disturbance)
+    if res.get("position_error") is not None:
+        figs[TRACKING_FIGURE] = tracking_figure(res, meta)
     return figs
 
 
+#: what ``write_figures`` leaves out of each format's metadata, so a rerun writes the same
+#: bytes (no timestamp, no software version)
+_NO_STAMP = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer": None,
+                                                "Creator": None},
+             "svg": {"Date": None, "Creator": None}}
+
+
 def write_figures(res: dict, meta: dict, out: str | Path, ablation: dict | None = None,
-                  disturbance: bool = True) -> list[Path]:
-    """Save the figures of :func:`build_figures` as ``OUT/STEM.png``.
+                  disturbance: bool = True, target: np.ndarray | None = None,
+                  fmt: str = "png", dpi: int = DPI) -> list[Path]:
+    """Save the figures of :func:`build_figures` as ``OUT/STEM.FMT``.
 
     Parameters
     ----------
-    res, meta, ablation, disturbance
+    res, meta, ablation, disturbance, target
         As for :func:`build_figures`.
     out : str or Path
         The directory (created).
+    fmt : str
+        One of :data:`FORMATS` (png, pdf, svg).
+    dpi : int
+        The resolution in dots per inch (of the PNG; of the images inside a PDF or SVG).
 
     Returns
     -------
     list of Path
-        The files written; a rerun writes the same bytes (no timestamp in the PNGs).
+        The files written; a rerun writes the same bytes (no timestamp or version in the
+        files' metadata; SVG ids from a fixed salt).
     """
+    import matplotlib
+
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = []
-    for stem, fig in build_figures(res, meta, ablation, disturbance).items():
-        path = out / f"{stem}.png"
-        fig.savefig(path, dpi=110, metadata={"Software": None})
-        files.append(path)
+    with matplotlib.rc_context({"svg.hashsalt": "nhcodegen"}):
+        for stem, fig in build_figures(res, meta, ablation, disturbance, target).items():
+            path = out / f"{stem}.{fmt}"
+            fig.savefig(path, dpi=dpi, format=fmt, metadata=_NO_STAMP[fmt])
+            files.append(path)
     return files

@@ -139,8 +139,8 @@ def make_reference(track: Track, pkg: Any) -> Any:
                         "(circle, figure8, from_csv); regenerate it")
     try:
         return fn(str(track.path)) if track.path is not None else fn(**track.values)
-    except ValueError as exc:
-        raise SpecError("--track", str(track.path or track.kind), str(exc)) from None
+    except ValueError as exc:  # the package's message names the file or the reference
+        raise SpecError("--track", "", str(exc)) from None
 
 
 def steady_error(res: dict) -> float:
@@ -156,7 +156,7 @@ def tracking_summary(res: dict, pkg: Any, goal: dict | None) -> str:
     steady tracking error), with max |τ|."""
     tau = float(np.abs(np.asarray(res["tau"])).max())
     ref = res.get("plan")
-    if goal is not None:
+    if goal is not None and ref is not None:
         err = float(np.linalg.norm(np.asarray(res["q"])[-1] - pkg.goal_q(goal)))
         segs = len(getattr(ref, "segments", ()))
         return (f"plan: {segs} segment(s), duration {float(ref.duration):.4g} s; final "

@@ -15,10 +15,14 @@ Needs only numpy and casadi.
   (``theta`` by name too, checked: each finite and positive); ``rk4`` one compiled step.
 - ``named_params(p=None)``, ``named_theta(theta=None)``: p and θ as dicts by name
   (``params()`` is the vector).
-- ``simulate(q0, ...)``: the closed loop (fixed-step RK4) in compiled code.
+- ``simulate(q0, ...)``: the closed loop (fixed-step RK4) in compiled code;
+  ``simulate(goal=g, plan=True)`` follows a plan to g, ``simulate(reference=ref)`` a
+  reference: the sampled loop of ``Controller`` and ``Plant`` (``_tracking_loop.py``).
 - ``plan(q0, goal, T=None, p=None)``: a rest-to-rest ``Trajectory`` to a goal pose inside
   the chained form's domain and the spec's ``[limits]`` (``_planner.py``); ``q_from_X``:
   T1⁻¹ by Newton (``_trajectory.py``).
+- ``circle(r, v)``, ``figure8(a, v)``, ``from_samples(t, q)``, ``from_csv(path)``:
+  references for ``Controller(reference=...)`` (``_reference.py``).
 
 Every runtime parameter vector (``params``, ``Controller``, ``simulate``) must satisfy the
 rules the spec reader checks too, declared once in ``_rules.py`` (``RULES``); a refusal
@@ -35,16 +39,20 @@ The code is in ``_runtime.py``, the same file in every package: it reads this pa
 import sys as _sys
 
 # a package imported anew (regenerated, reloaded) loads its runtime anew, not a cached one
-for _part in ("_runtime", "_rules", "_result", "_named", "_controller", "_plant",
-              "_trajectory", "_planner"):
+for _part in ("_runtime", "_simulate", "_rules", "_result", "_named", "_controller", "_plant",
+              "_trajectory", "_planner", "_tracking_loop", "_reference"):
     _sys.modules.pop(f"{__name__}.{_part}", None)
 
 from ._runtime import *  # noqa: E402, F403 (functions, simulate, params, ...: __all__)
+from ._simulate import disturbance_signal  # noqa: E402, F401
+# simulate with plan=True or a reference too (issue 26); any other run is _simulate's
+from ._tracking_loop import simulate  # noqa: E402
 from ._controller import Controller, Last  # noqa: E402, F401
 from ._plant import Plant  # noqa: E402, F401
 from ._named import PHYSICAL_NAMES, named_params, named_theta  # noqa: E402, F401
 from ._planner import plan  # noqa: E402, F401
 from ._trajectory import Point, Segment, Trajectory, q_from_X  # noqa: E402, F401
+from ._reference import circle, figure8, from_csv, from_samples  # noqa: E402, F401
 from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and status codes)
     MAX_BYTES,
     N_P,
@@ -65,5 +73,6 @@ from ._runtime import (  # noqa: E402, F401 (the sizes, defaults, limits and sta
     __all__,
 )
 
-__all__ = [*__all__, "Controller", "Last", "Plant", "plan", "Trajectory", "Segment", "Point",
-           "q_from_X", "PHYSICAL_NAMES", "named_params", "named_theta"]
+__all__ = [*__all__, "simulate", "disturbance_signal", "Controller", "Last", "Plant", "plan", "Trajectory", "Segment", "Point",
+           "q_from_X", "circle", "figure8", "from_samples", "from_csv", "PHYSICAL_NAMES",
+           "named_params", "named_theta"]

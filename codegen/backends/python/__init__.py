@@ -33,16 +33,13 @@ RUNTIME = SHIPPED / "_runtime.py"
 CONTROLLER = SHIPPED / "_controller.py"
 #: the plant for the user's own integrator, copied into every package as ``_plant.py``
 PLANT = SHIPPED / "_plant.py"
-#: the planner (``plan``) and its ``Trajectory``, and the closed loop that follows a plan
-#: or a reference (``simulate(plan=True)``, ``simulate(reference=...)``), copied into
-#: every package verbatim
-PLANNER = ("_trajectory.py", "_planner.py", "_tracking_loop.py")
-#: the references for ``Controller(reference=...)`` (circle, figure8, samples, CSV),
-#: copied into every package as ``_reference.py``
-REFERENCE = SHIPPED / "_reference.py"
-#: the result type (``SimResult``, shared with ``codegen.load_result``) and the parameter
-#: vectors by name (issue 28), copied into every package verbatim
-NAMED = ("_result.py", "_named.py")
+#: every module of :data:`SHIPPED` is copied into every package verbatim, under its name:
+#: the runtime, the closed-loop simulation (``_simulate.py``), the controller loop, the
+#: plant, the planner and its trajectories, the loop that follows a plan or a reference,
+#: the references (circle, figure8, samples, CSV), the result type and the parameters by
+#: name
+SHIPPED_MODULES = tuple(sorted(p.name for p in SHIPPED.glob("_*.py")
+                               if p.name != "__init__.py"))
 #: the rule book (needs only numpy), copied into every package as ``_rules.py``
 RULES = Path(__file__).resolve().parents[2] / "rules.py"
 
@@ -86,14 +83,7 @@ def render(inp: PackageInput) -> dict[str, str]:
                                                  header(spec, "//"))
         except GenerationError:  # a construct the lane rewrite does not know: no batch
             pass
-    files["_runtime.py"] = behind_header(header(spec, "#"), runtime_source())
-    files["_controller.py"] = behind_header(header(spec, "#"), CONTROLLER.read_text(encoding="utf-8"))
-    files["_plant.py"] = behind_header(header(spec, "#"), PLANT.read_text(encoding="utf-8"))
-    for mod in PLANNER:  # the planner and its trajectories (issue 26)
-        files[mod] = behind_header(header(spec, "#"), (SHIPPED / mod).read_text(encoding="utf-8"))
-    files["_reference.py"] = behind_header(header(spec, "#"),
-                                           REFERENCE.read_text(encoding="utf-8"))
-    for mod in NAMED:
+    for mod in SHIPPED_MODULES:
         files[mod] = behind_header(header(spec, "#"), (SHIPPED / mod).read_text(encoding="utf-8"))
     files["_rules.py"] = behind_header(header(spec, "#"), RULES.read_text(encoding="utf-8"))
     return files

@@ -41,6 +41,7 @@ import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 import sympy as sp
@@ -136,8 +137,9 @@ class _Search:
         self.angles = tuple(a for a in self.q if a in ang)
         self.alg = TanHalfField(self.q, self.angles, params)
         self.rng = np.random.default_rng(SEED + 27)
-        cols = [self.alg.vec(S[:, k]) for k in range(self.m)]
-        if any(c is None for c in cols):
+        maybe = [self.alg.vec(S[:, k]) for k in range(self.m)]
+        cols = [c for c in maybe if c is not None]
+        if len(cols) < self.m:
             self.fail("S contains functions other than rational functions of the coordinates "
                       "and of sin/cos/tan of the angles; the automatic search cannot handle it")
         self.s = cols
@@ -147,10 +149,10 @@ class _Search:
         self.limit = time_limit
         self.steps: list[tuple[str, float]] = []
 
-    def fail(self, detail: str):
+    def fail(self, detail: str) -> NoReturn:
         raise PropertyError(self.model, "chained form", f"{detail}; {HINT}")
 
-    def refuse(self, detail: str):
+    def refuse(self, detail: str) -> NoReturn:
         """A failed static-feedback condition: no T1 exists, so no hint to give one."""
         raise PropertyError(self.model, "chained form", detail)
 
@@ -223,7 +225,7 @@ def _derived_flag(sr: _Search) -> tuple[list[list], list[int]]:
         sr.fail(f"the input fields are linearly dependent (rank of S is {len(basis)} < "
                 f"{sr.m})")
     levels = [list(basis)]
-    old = 0     # basis[:old] spans D(i-1): [D(i-1), D(i-1)] ⊂ D(i) needs no bracket
+    old: int = 0  # basis[:old] spans D(i-1): [D(i-1), D(i-1)] ⊂ D(i) needs no bracket
     while len(basis) < sr.n:
         new = list(basis)
         for a, b in itertools.combinations(range(len(basis)), 2):
@@ -241,8 +243,8 @@ def _derived_flag(sr: _Search) -> tuple[list[list], list[int]]:
         old, basis = len(basis), new
         levels.append(list(basis))
     ranks = [len(b) for b in levels]
-    for i, b in enumerate(levels):
-        rk = sr.ranks(b)
+    for i, lv in enumerate(levels):
+        rk = sr.ranks(lv)
         if any(r != ranks[i] for r in rk):
             sr.fail(f"singular point: rank D({i}) is {ranks[i]} at one sample point and "
                     f"{min(rk)} at another (the derived flag must have constant rank)")

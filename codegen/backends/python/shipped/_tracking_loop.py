@@ -2,8 +2,9 @@
 ``simulate(reference=...)`` (issue 26). The same file in every package.
 
 nhcodegen copies this module verbatim into each package as ``_tracking_loop.py``; the
-package's ``simulate`` hands such runs to :func:`simulate_tracking`. Needs only numpy and
-casadi.
+package exports its :func:`simulate`, which hands a run with ``plan=True`` or a
+``reference`` to :func:`simulate_tracking` and every other run, unchanged, to the runtime's
+compiled loop (``_simulate.simulate``). Needs only numpy and casadi.
 
 The loop is the robot's sampled loop, in Python with preallocated buffers: at t_k = k·dt
 the compiled tracking step ``step_ref`` (:class:`Controller` with the reference) gives τ
@@ -17,7 +18,8 @@ exactly ``Controller(reference=ref)`` and ``Plant.rk4`` stepped by hand.
 Besides the usual outputs (Z, u, V in the frame of the step's goal) a result holds
 ``q_ref`` (the reference's q at every sample, from its ``at(t)``), ``q_error`` = q − q_ref,
 ``position_error`` (the distance of the ``[coordinates] position`` point from its
-reference), ``plan`` (the reference object: the :class:`Trajectory` of a planned run) and
+reference), ``plan`` (the reference object: the :class:`Trajectory` of a planned run;
+``planned`` says which) and
 ``p_steps``, the p of each sample (its goal entries: the frame the reference set); ``p`` is
 the last one.
 """
@@ -37,24 +39,21 @@ from ._runtime import (
     CONTROLLER_STATES,
     MAX_BYTES,
     N_Q,
-    N_V,
     N_TAU,
+    N_V,
     THETA_TRUE,
     X_BLOCKS,
     Bound,
     SimResult,
     SimulationError,
-    _divergence,
-    _initial_q,
-    _steps,
     _vec,
-    _warn_step,
-    disturbance_signal,
     functions,
     goal_params,
     metadata,
     params,
 )
+from ._simulate import _divergence, _initial_q, _steps, _warn_step, disturbance_signal
+from ._simulate import simulate as _simulate_compiled
 
 #: a planned run lasts the plan's duration and then HOLD_AFTER_PLAN s at the goal
 HOLD_AFTER_PLAN = 10.0
@@ -71,9 +70,9 @@ _POS = ([_COORDS.index(c) for c in _PLANAR["positions"][0]]
 def _default_T(ref: Any, planned: bool) -> float:
     """T of a run without one: a plan's duration + HOLD_AFTER_PLAN, a reference's finite
     ``duration``, else PERIODIC_T."""
-    dur = getattr(ref, "duration", None)
+    raw: Any = getattr(ref, "duration", None)
     try:
-        dur = float(dur)
+        dur = float(raw)
     except (TypeError, ValueError):
         dur = math.inf
     if planned:
@@ -108,6 +107,30 @@ class _Disturbance:
             self.bound.run()  # column j of T2⁻¹
             self.d[j] = self.col @ w
         return self.d
+
+
+def simulate(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None, theta: Any = None,
+             disturbance: Any = "paper", seed: int | None = None, p: Any = None,
+             sampled: bool = False, theta_hat0: Any = None, Z0: Any = None,
+             max_bytes: Any = None, goal: Any = None, coordinates: str = "q",
+             plan: bool = False, reference: Any = None) -> SimResult:
+    """The closed loop: the runtime's compiled RK4 loop, or one that follows a plan or a
+    reference.
+
+    Without ``plan`` and ``reference`` this is ``_simulate.simulate`` itself (see there:
+    every argument, the defaults of the spec's simulation case; a goal run is the goal
+    law's run, as before). ``plan=True`` (with ``goal``) plans from q0 to the goal with
+    ``plan`` and follows the plan, T default its duration + HOLD_AFTER_PLAN s;
+    ``reference`` (an object with ``reference(t)`` and ``at(t)``) is followed from its
+    start, T default its finite ``duration`` (else PERIODIC_T s). Both run the sampled
+    loop of :func:`simulate_tracking` and add ``q_ref``, ``q_error``, ``position_error``,
+    ``plan`` and ``p_steps`` to the result.
+    """
+    if plan or reference is not None:
+        return simulate_tracking(q0, v0, T, dt, theta, disturbance, seed, p, theta_hat0, Z0,
+                                 max_bytes, goal, bool(plan), reference, coordinates)
+    return _simulate_compiled(q0, v0, T, dt, theta, disturbance, seed, p, sampled, theta_hat0,
+                              Z0, max_bytes, goal, coordinates)
 
 
 def simulate_tracking(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = None,
@@ -153,7 +176,8 @@ def simulate_tracking(q0: Any = None, v0: Any = None, T: Any = None, dt: Any = N
     ctl = Controller(p=base, theta_hat0=theta_hat0, reference=reference)
     plant = Plant(p=base, theta=THETA_TRUE if theta is None else theta)
     out = _run(ctl, plant, reference, start, v_start, N, dt, W)
-    out.update(disturbance=W, theta=plant.theta, sampled=True, plan=reference)
+    out.update(disturbance=W, theta=plant.theta, sampled=True, plan=reference,
+               planned=bool(plan))
     return SimResult(out, model=_NAME)
 
 
@@ -213,4 +237,4 @@ def _outputs(t: np.ndarray, X: np.ndarray, tau: np.ndarray, P: np.ndarray,
     return out
 
 
-__all__ = ["HOLD_AFTER_PLAN", "PERIODIC_T", "simulate_tracking"]
+__all__ = ["HOLD_AFTER_PLAN", "PERIODIC_T", "simulate", "simulate_tracking"]
